@@ -1,0 +1,160 @@
+"""The one closed loop: plant -> sensors -> controller -> actuator -> plant.
+
+The loop does not know which plant it drives; :func:`run_closed_loop` takes any object with the
+:class:`~stctv_bullet.plants.base.Plant` interface and returns the same trajectory table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .actuator import Actuator
+from .controller import StctvController
+from .params import Scenario
+from .plants.base import Plant, PlantDivergence, PlantState
+from .results import COLUMN_UNITS, STOP_SPEED, Trajectory, summarize
+from .sensors import SensorSuite
+from .terrain import slip_ratio
+
+
+class RunInterrupted(Exception):
+    """Raised (by a signal handler) to stop a run cleanly; the rows so far are kept.
+
+    Parameters
+    ----------
+    signal_number : int
+        The signal that stopped the run (2 for SIGINT, 15 for SIGTERM).
+    """
+
+    def __init__(self, signal_number: int) -> None:
+        super().__init__(f"interrupted by signal {signal_number}")
+        self.signal_number = signal_number
+
+
+@dataclass
+class RunResult:
+    """What a run produced: its table, how it ended, and its summary metrics."""
+
+    scenario: Scenario
+    engine: str
+    trajectory: Trajectory
+    slip_target: float
+    #: "completed" (duration reached), "stopped" (a braking run came to rest),
+    #: "interrupted" (a signal) or "diverged" (the plant failed a health check).
+    status: str = "completed"
+    #: Why the run ended early, for "interrupted" and "diverged".
+    reason: str = ""
+    #: Signal number for "interrupted".
+    signal_number: int | None = None
+    #: Per row: whether the traction controller (rather than the driver) set the torque.
+    controlled: list[bool] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """Metrics of the run (see :func:`stctv_bullet.results.summarize`)."""
+        columns = self.trajectory.as_dict()
+        metrics = summarize(columns, self.slip_target, self.scenario.braking,
+                            np.array(self.controlled, dtype=bool))
+        metrics.update(
+            scenario=self.scenario.name,
+            engine=self.engine,
+            status=self.status,
+            interrupted=self.status == "interrupted",
+            reason=self.reason,
+        )
+        return metrics
+
+
+def run_closed_loop(
+    scenario: Scenario,
+    plant: Plant,
+    engine: str,
+    progress: Callable[[float], None] | None = None,
+    boundary_layer: bool = True,
+) -> RunResult:
+    """Run a scenario on a plant through the sensors, the STCTV controller and the actuator.
+
+    One row is recorded per control tick, at t = 0, T, 2T, ... up to the duration (or until a
+    braking vehicle stops). A row is appended whole, after the tick's computations, so a run
+    stopped at any point holds complete rows only.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    plant : Plant
+        A fresh plant built for this scenario.
+    engine : str
+        Name of the plant, for the summary.
+    progress : callable, optional
+        Called with the simulated time (s) after each tick.
+    boundary_layer : bool
+        False switches the controller to the plain ``eta sgn(S)`` law.
+
+    Returns
+    -------
+    RunResult
+        With ``status`` "diverged" or "interrupted" when the run could not finish; the
+        trajectory then holds the rows up to that point.
+    """
+    run = scenario.run
+    steps = run.steps_per_tick
+    period = run.control_period
+    ticks = int(round(run.duration / period))
+    sensors = SensorSuite(scenario.sensors, scenario.vehicle)
+    controller = StctvController(scenario, boundary_layer=boundary_layer)
+    actuator = Actuator(scenario.controller.torque_max, scenario.controller.torque_rate_max,
+                        period, scenario.initial.torque)
+    units = dict(COLUMN_UNITS)
+    units.update(plant.extra_units)
+    extra_names = list(plant.extra_units)
+    trajectory = Trajectory(units=units)
+    result = RunResult(scenario, engine, trajectory, controller.slip_target)
+    radius = scenario.vehicle.r
+    release_speed = scenario.controller.brake_release_speed
+    controller_on = scenario.controller.enabled
+
+    try:
+        state: PlantState = plant.reset()
+        for tick in range(ticks + 1):
+            meas = sensors.read(state)
+            out = controller.update(meas)
+            torque = actuator.apply(out.torque_cmd)
+            est = out.estimate
+            vt = state.vt
+            va = state.va
+            row = (
+                tick * period, va, vt, vt / radius, slip_ratio(va, vt),
+                est.va, est.vt, est.slip, out.s, out.phi,
+                out.torque_cmd, torque, state.traction, est.traction, state.resistance,
+                state.accel, est.accel, state.distance,
+                *(state.extra[name] for name in extra_names),
+            )
+            if not all(math.isfinite(x) for x in row[:5]):
+                raise PlantDivergence(tick * period, "non-finite speeds")
+            trajectory.rows.append(row)
+            result.controlled.append(
+                controller_on and not (scenario.braking and est.va < release_speed)
+            )
+            if progress is not None:
+                progress(tick * period)
+            if scenario.braking and va <= STOP_SPEED:
+                result.status = "stopped"
+                break
+            if tick == ticks:
+                break
+            state = plant.advance(torque, torque, steps)
+    except PlantDivergence as err:
+        result.status = "diverged"
+        result.reason = str(err)
+    except RunInterrupted as err:
+        result.status = "interrupted"
+        result.reason = str(err)
+        result.signal_number = err.signal_number
+    except KeyboardInterrupt:
+        result.status = "interrupted"
+        result.reason = "interrupted by signal 2"
+        result.signal_number = 2
+    return result

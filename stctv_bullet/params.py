@@ -1,0 +1,258 @@
+"""Every physical number of the simulator: named, with its unit and its source.
+
+The values are those of the project's reference model (``shared/spec/PHYSICS.md``, cited below as
+"PHYSICS section N"). All units are SI; an angle is in degrees only where its name ends in
+``_deg``. Parameters are frozen dataclasses: a scenario builds new ones with
+:func:`dataclasses.replace` instead of mutating shared state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+#: Standard gravity (m/s^2), PHYSICS section 5 (W = M g, g = 9.81).
+GRAVITY = 9.81
+
+#: Air density (kg/m^3): ISA sea-level standard atmosphere.
+AIR_DENSITY = 1.225
+
+#: Speed floor of the slip denominator (m/s), PHYSICS section 1.
+SLIP_SPEED_FLOOR = 0.1
+
+#: Speed scale (m/s) over which resistances and sprocket friction fade to zero at rest
+#: (the tanh(v / 0.1) of PHYSICS section 2).
+REST_SMOOTHING_SPEED = 0.1
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """An M113-class tracked carrier (PHYSICS section 4).
+
+    The first block is what the paper's two-state model needs; the second block is the
+    running-gear geometry the multibody engine builds its vehicle from.
+    """
+
+    #: Total mass, track shoes included (kg). Chrono M113 model: sum of its bodies.
+    mass: float = 11_340.0
+    #: Sprocket pitch radius (m). Chrono ``M113_SprocketSinglePin``.
+    r: float = 0.245
+    #: Rotating inertia of ONE side referred to its sprocket (kg m^2): sprocket 0.88, axle 0.4,
+    #: five road wheels 2.16 each referred, idler, track belt 68. Derived from Chrono's masses.
+    jw: float = 77.0
+    #: Track contact length (m). M113 spec sheet, T130 track.
+    track_length: float = 2.67
+    #: Track width (m). M113 spec sheet, T130 track.
+    track_width: float = 0.38
+    #: Sprocket friction torque per side at speed (N m). Estimate.
+    tw0: float = 100.0
+    #: Aerodynamic drag coefficient (-). Estimate for a box hull.
+    cd: float = 0.9
+    #: Frontal area (m^2). M113A3 dimensions.
+    frontal_area: float = 5.6
+
+    #: Road wheels per side (-). Chrono M113.
+    road_wheels_per_side: int = 5
+    #: Road-wheel radius (m). Chrono M113.
+    road_wheel_radius: float = 0.305
+    #: Road-wheel spacing along the hull (m). Chrono M113.
+    road_wheel_spacing: float = 0.667
+    #: Idler radius (m). Chrono M113.
+    idler_radius: float = 0.255
+    #: Track gauge, centre to centre (m). Chrono M113.
+    gauge: float = 2.159
+    #: Hull overall length, width, height (m). Spec sheet.
+    hull_length: float = 4.86
+    hull_width: float = 2.69
+    hull_height: float = 2.50
+    #: Hull body mass (kg). Chrono M113.
+    hull_mass: float = 7_819.0
+    #: Suspension trailing-arm length (m). Chrono M113.
+    arm_length: float = 0.318
+    #: Torsion-bar stiffness (N m/rad). Chrono M113.
+    torsion_stiffness: float = 2.5e4
+    #: Torsion-bar damping (N m s/rad). Chrono M113.
+    torsion_damping: float = 500.0
+
+    @property
+    def weight(self) -> float:
+        """Vehicle weight W = M g (N)."""
+        return self.mass * GRAVITY
+
+
+@dataclass(frozen=True)
+class TerrainParams:
+    """Snow for Wong's shear law and Bekker's pressure-sinkage law (PHYSICS sections 3 and 5)."""
+
+    #: Cohesion (Pa). Wong, Theory of Ground Vehicles, table 2.3, "snow (U.S.)".
+    c: float = 1_030.0
+    #: Angle of internal shearing resistance (deg). Wong, TGV table 2.3.
+    phi_deg: float = 19.7
+    #: Residual-to-peak shear stress ratio (-), used for snow.
+    kr: float = 0.66
+    #: Shear displacement at the stress peak (m). Paper-calibrated: puts the peak of H(i) at
+    #: i = 0.20 for a 2.67 m track (PHYSICS section 5).
+    kw: float = 0.2507
+    #: Exponent of sinkage (-). Wong, TGV table 2.3.
+    n: float = 1.6
+    #: Cohesive modulus of deformation (N/m^(n+1)). Wong, TGV table 2.3.
+    kc: float = 4_370.0
+    #: Frictional modulus of deformation (N/m^(n+2)). Wong, TGV table 2.3.
+    kphi: float = 196_720.0
+    #: Snow depth capping the sinkage (m). CRREL report 95-1, M113 runs on 15 cm of snow.
+    depth: float = 0.15
+
+    @property
+    def tan_phi(self) -> float:
+        """tan of the shearing angle (-)."""
+        return math.tan(math.radians(self.phi_deg))
+
+
+#: Named terrain presets. ``snow_literature`` keeps the snow of ``frozen_snow`` but with the
+#: measured shear-deformation modulus, whose traction peak lies near 2 % slip (PHYSICS section 5).
+TERRAIN_PRESETS: dict[str, TerrainParams] = {
+    "frozen_snow": TerrainParams(),
+    "snow_literature": TerrainParams(kw=0.022),
+}
+
+#: Named vehicle presets.
+VEHICLE_PRESETS: dict[str, VehicleParams] = {"m113": VehicleParams()}
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """The STCTV sliding-mode controller and its actuator (PHYSICS section 6)."""
+
+    #: False gives the uncontrolled baseline: the driver's torque through the same actuator.
+    enabled: bool = True
+    #: Desired slip (-): a number in (-1, 1), or "peak" for the terrain's own peak slip.
+    slip_target: float | str = 0.2
+    #: Reaching rate of the sliding surface (m/s^2). Paper: 16 000.
+    eta: float = 16_000.0
+    #: Boundary-layer bandwidth (1/s). Paper: 8.
+    lam: float = 8.0
+    #: Initial boundary-layer thickness (m/s).
+    phi0: float = 0.0
+    #: Torque limit per sprocket (N m). Paper; Chrono's M113 brake is also 10 000 N m.
+    torque_max: float = 10_000.0
+    #: Torque rate limit (N m/s). Paper.
+    torque_rate_max: float = 100_000.0
+    #: How the traction H and the acceleration are estimated: "acceleration" or "model".
+    estimator: str = "acceleration"
+    #: Below this measured ground speed (m/s) a braking driver's demand passes through,
+    #: as in anti-lock systems, which cannot tell a locked track from a stopped vehicle.
+    brake_release_speed: float = 0.5
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """The measurement chain the controller reads (encoders, ground-speed radar, accelerometer).
+
+    With ``ideal = True`` the truth passes through and the other fields are unused.
+    """
+
+    ideal: bool = False
+    #: Seed of the one random generator of a run.
+    seed: int = 1
+    #: Sprocket encoder resolution (counts per revolution).
+    encoder_counts: int = 2048
+    #: Encoder speed estimate: shortest measuring window (s); sets the quantisation noise of
+    #: the speed at high speed (one count in this window).
+    encoder_min_window: float = 0.01
+    #: Encoder speed estimate: the window grows until it spans this many counts (counts)...
+    encoder_min_counts: int = 4
+    #: ...or this long (s); below about one count in this window the estimate reads 0.
+    encoder_max_window: float = 0.1
+    #: Ground-speed radar noise, standard deviation (m/s).
+    radar_noise: float = 0.02
+    #: Ground-speed radar: no reading below this speed (m/s), as Doppler radars have.
+    radar_min_speed: float = 0.3
+    #: Accelerometer noise, standard deviation (m/s^2).
+    accel_noise: float = 0.05
+    #: Accelerometer bias (m/s^2).
+    accel_bias: float = 0.02
+    #: Ground-speed estimator: time constant (s) of the complementary filter that blends the
+    #: integrated accelerometer (fast) with the radar (no drift); it also carries the estimate
+    #: through the radar's dead band at low speed.
+    speed_filter_time: float = 0.05
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """Time base of a run."""
+
+    #: Simulated time (s).
+    duration: float = 5.0
+    #: Physics step (s).
+    dt: float = 0.001
+    #: Control rate (Hz); the control period must be a whole number of physics steps.
+    control_rate: float = 1000.0
+
+    @property
+    def steps_per_tick(self) -> int:
+        """Physics steps per control period."""
+        return round(1.0 / (self.control_rate * self.dt))
+
+    @property
+    def control_period(self) -> float:
+        """Control period (s)."""
+        return self.steps_per_tick * self.dt
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial speeds and actuator torque."""
+
+    #: Vehicle (ground) speed (m/s).
+    va: float = 0.0
+    #: Theoretical (track) speed r omega (m/s).
+    vt: float = 0.0
+    #: Actuator torque per sprocket at t = 0 (N m).
+    torque: float = 0.0
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """The driver's torque demand."""
+
+    #: Torque demand per sprocket (N m): > 0 accelerate, < 0 brake.
+    torque: float = 10_000.0
+
+
+@dataclass(frozen=True)
+class BulletParams:
+    """Settings of the PyBullet engine that change its physics or its cost."""
+
+    #: Constraint-solver iterations per step.
+    solver_iterations: int = 50
+    #: Largest gear-constraint angle error before the run is stopped (rad).
+    gear_error_max: float = 0.05
+    #: Relaxation length of the track shear (m): the slip state lags the kinematic slip over
+    #: this travel, which keeps a start from rest free of chatter (tyre-model practice).
+    relaxation_length: float = 0.05
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One run: what is simulated, for how long, and how it is measured and controlled."""
+
+    name: str = "unnamed"
+    description: str = ""
+    run: RunParams = field(default_factory=RunParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    terrain: TerrainParams = field(default_factory=TerrainParams)
+    initial: InitialState = field(default_factory=InitialState)
+    driver: DriverParams = field(default_factory=DriverParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    bullet: BulletParams = field(default_factory=BulletParams)
+    #: Names of the presets the vehicle and terrain were built from.
+    vehicle_preset: str = "m113"
+    terrain_preset: str = "frozen_snow"
+    #: Source file, for messages.
+    source: str = ""
+
+    @property
+    def braking(self) -> bool:
+        """True when the driver brakes (negative torque demand)."""
+        return self.driver.torque < 0.0

@@ -1,0 +1,234 @@
+"""The trajectory table of a run, its summary metrics, and writing them to disk atomically."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+#: The columns every engine writes, in order, with their units (SI).
+COLUMN_UNITS: dict[str, str] = {
+    "t": "s",
+    "va": "m/s",
+    "vt": "m/s",
+    "omega": "rad/s",
+    "slip": "-",
+    "va_meas": "m/s",
+    "vt_meas": "m/s",
+    "slip_meas": "-",
+    "s": "m/s",
+    "phi": "m/s",
+    "torque_cmd": "N m",
+    "torque": "N m",
+    "traction": "N",
+    "traction_est": "N",
+    "resistance": "N",
+    "accel": "m/s^2",
+    "accel_est": "m/s^2",
+    "distance": "m",
+}
+
+#: Column descriptions, for the README and ``summary.json``.
+COLUMN_DESCRIPTIONS: dict[str, str] = {
+    "t": "time",
+    "va": "true vehicle (ground) speed",
+    "vt": "true track speed r*omega, mean of both sides",
+    "omega": "true sprocket speed, mean of both sides",
+    "slip": "true unified slip ratio (vt - va)/max(|va|, |vt|, 0.1)",
+    "va_meas": "ground speed as the controller estimates it",
+    "vt_meas": "track speed as the controller measures it (encoders)",
+    "slip_meas": "slip ratio as the controller computes it",
+    "s": "sliding surface S = (slip_meas - i_d) max(va_meas, vt_meas, 0.1)",
+    "phi": "boundary-layer thickness",
+    "torque_cmd": "controller's torque command per sprocket (driver-bounded)",
+    "torque": "torque applied per sprocket over the next control period (after the actuator)",
+    "traction": "true total tractive force of both tracks",
+    "traction_est": "controller's estimate of the tractive force",
+    "resistance": "true total motion resistance",
+    "accel": "true longitudinal specific force at the accelerometer",
+    "accel_est": "controller's estimate of the vehicle acceleration (x1dot)",
+    "distance": "distance travelled",
+}
+
+#: Band around the slip target that counts as settled (-).
+SETTLING_BAND = 0.02
+
+#: A braking run has stopped once the true ground speed falls below this (m/s).
+STOP_SPEED = 0.05
+
+
+def format_number(x: float) -> str:
+    """Shortest text that reads back as the same float (``repr``): exact and deterministic."""
+    if x != x:
+        return "nan"
+    return repr(float(x))
+
+
+@dataclass
+class Trajectory:
+    """A run's table: one row per control tick, columns in :attr:`units` order."""
+
+    units: dict[str, str]
+    rows: list[tuple[float, ...]] = field(default_factory=list)
+
+    @property
+    def names(self) -> list[str]:
+        """Column names in order."""
+        return list(self.units)
+
+    def column(self, name: str) -> np.ndarray:
+        """One column as an array."""
+        index = self.names.index(name)
+        return np.array([row[index] for row in self.rows], dtype=float)
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """All columns as arrays."""
+        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.units))
+        return {name: data[:, k] for k, name in enumerate(self.units)}
+
+    def csv_text(self) -> str:
+        """The table as CSV text (header row, then one line per tick)."""
+        lines = [",".join(self.names)]
+        lines.extend(",".join(format_number(x) for x in row) for row in self.rows)
+        return "\n".join(lines) + "\n"
+
+
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a ``trajectory.csv`` back into named columns."""
+    with open(path, encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, k] for k, name in enumerate(header)}
+
+
+def settling_time(t: np.ndarray, slip: np.ndarray, target: float,
+                  band: float = SETTLING_BAND) -> float | None:
+    """First time after which ``|slip - target| <= band`` holds to the end (s), or None."""
+    outside = np.flatnonzero(np.abs(slip - target) > band)
+    if len(outside) == 0:
+        return float(t[0]) if len(t) else None
+    last = outside[-1]
+    if last == len(t) - 1:
+        return None
+    return float(t[last + 1])
+
+
+def _finite_or_none(x: float | None) -> float | None:
+    if x is None or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+def summarize(
+    columns: dict[str, np.ndarray],
+    slip_target: float,
+    braking: bool,
+    controlled: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Metrics of a run from its columns.
+
+    Parameters
+    ----------
+    columns : dict of ndarray
+        The trajectory (at least ``t, va, slip, distance``).
+    slip_target : float
+        i_d (-).
+    braking : bool
+        Whether the run brakes (adds the stopping time and distance).
+    controlled : ndarray of bool, optional
+        Rows in which the traction controller was active; the settling time is measured over
+        them (a braking run hands the brake back to the driver near standstill).
+    """
+    t, va, slip, dist = columns["t"], columns["va"], columns["slip"], columns["distance"]
+    summary: dict[str, Any] = {
+        "duration": float(t[-1]) if len(t) else 0.0,
+        "final_speed": float(va[-1]) if len(t) else None,
+        "distance": float(dist[-1]) if len(t) else None,
+        "max_slip": float(slip[np.argmax(np.abs(slip))]) if len(t) else None,
+        "slip_target": slip_target,
+    }
+    mask = np.ones(len(t), dtype=bool) if controlled is None else controlled
+    summary["settling_time"] = settling_time(t[mask], slip[mask], slip_target) if mask.any() else None
+    summary["final_slip"] = float(slip[mask][-1]) if mask.any() else None
+    if braking:
+        stop_time, stop_distance = stopping_point(t, va, dist)
+        summary["stop_time"] = stop_time
+        summary["stop_distance"] = stop_distance
+    return summary
+
+
+def stopping_point(t: np.ndarray, va: np.ndarray, distance: np.ndarray,
+                   stop_speed: float = STOP_SPEED) -> tuple[float | None, float | None]:
+    """Time (s) and distance (m) at which the speed first falls to ``stop_speed``, interpolated."""
+    below = np.flatnonzero(va <= stop_speed)
+    if len(below) == 0:
+        return None, None
+    k = below[0]
+    if k == 0:
+        return float(t[0]), float(distance[0])
+    w = (va[k - 1] - stop_speed) / (va[k - 1] - va[k])
+    return (float(t[k - 1] + w * (t[k] - t[k - 1])),
+            float(distance[k - 1] + w * (distance[k] - distance[k - 1])))
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write a file so that it is either the old one or the whole new one, never half.
+
+    The text goes to a temporary file in the same folder, is flushed to disk, then renamed over
+    the target (a rename within one file system is atomic).
+    """
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Bytes version of :func:`atomic_write_text`."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def json_text(data: Any) -> str:
+    """Deterministic JSON: sorted keys, NaN and infinities written as null."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, float):
+            return _finite_or_none(x)
+        if isinstance(x, dict):
+            return {str(k): clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, np.generic):
+            return clean(x.item())
+        return x
+
+    return json.dumps(clean(data), indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def rms_and_max(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """RMS and largest absolute difference of two equally sampled series."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    if len(d) == 0:
+        return math.nan, math.nan
+    return float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d)))
+
+
+def units_table(names: Iterable[str], units: dict[str, str]) -> dict[str, str]:
+    """The units of the named columns."""
+    return {name: units[name] for name in names}
