@@ -74,6 +74,35 @@ class VehicleParams:
     #: Torsion-bar damping (N m s/rad). Chrono M113.
     torsion_damping: float = 500.0
 
+    # Running-gear split for the multibody engine (PyBullet plant, assets/m113/README.md).
+    # What is left of ``mass`` after the hull and these parts is the track belt.
+    #: Suspension-arm design angle below the horizontal at ride height (deg). Chrono M113:
+    #: arm from the wheel centre to the hull pivot (0.288, 0.134) m, atan(0.134/0.288).
+    arm_ride_angle_deg: float = 24.95
+    #: Suspension-arm mass (kg) and its inertia about its pivot axis (kg m^2). Chrono
+    #: ``M113_Suspension`` (75.26 kg, 0.77).
+    arm_mass: float = 75.26
+    arm_inertia: float = 0.77
+    #: Road-wheel mass (kg), spin and transverse inertias (kg m^2). Chrono ``M113_RoadWheel``.
+    road_wheel_mass: float = 35.56
+    road_wheel_spin_inertia: float = 2.16
+    road_wheel_transverse_inertia: float = 1.14
+    #: Idler-wheel mass (kg), spin and transverse inertias (kg m^2). Chrono ``M113_IdlerWheel``.
+    idler_mass: float = 25.76
+    idler_spin_inertia: float = 1.12
+    idler_transverse_inertia: float = 0.618
+    #: Sprocket gear mass (kg), spin and transverse inertias (kg m^2), and the axle's spin
+    #: inertia (kg m^2). Chrono ``M113_SprocketSinglePin``.
+    sprocket_mass: float = 27.68
+    sprocket_spin_inertia: float = 0.883
+    sprocket_transverse_inertia: float = 0.646
+    sprocket_axle_inertia: float = 0.4
+    #: Ground clearance of the hull's belly (m). M113 spec sheet (0.43 m).
+    ground_clearance: float = 0.43
+    #: Height of the hull's roof above the ground (m), without cupola and weapon (the 2.50 m
+    #: ``hull_height`` includes them). Estimate from M113 drawings.
+    hull_roof_height: float = 1.85
+
     @property
     def weight(self) -> float:
         """Vehicle weight W = M g (N)."""
@@ -159,9 +188,10 @@ class SensorParams:
     #: Encoder speed estimate: shortest measuring window (s); sets the quantisation noise of
     #: the speed at high speed (one count in this window).
     encoder_min_window: float = 0.01
-    #: Encoder speed estimate: the window grows until it spans this many counts (counts)...
+    #: Encoder speed estimate: the window is made long enough to span this many counts at the
+    #: last estimated speed (counts)...
     encoder_min_counts: int = 4
-    #: ...or this long (s); below about one count in this window the estimate reads 0.
+    #: ...but no longer than this (s); below about one count in this window the estimate reads 0.
     encoder_max_window: float = 0.1
     #: Ground-speed radar noise, standard deviation (m/s).
     radar_noise: float = 0.02
@@ -230,6 +260,16 @@ class BulletParams:
     #: Relaxation length of the track shear (m): the slip state lags the kinematic slip over
     #: this travel, which keeps a start from rest free of chatter (tyre-model practice).
     relaxation_length: float = 0.05
+    #: Coulomb coefficient of the sideways grip Bullet's contact gives the road wheels (-):
+    #: tan(phi) of frozen snow's 19.7 deg shearing angle (PHYSICS section 5), an estimate.
+    lateral_friction: float = 0.36
+    #: Settling on the suspension before t = 0 (s), with critically damped torsion bars.
+    settle_time: float = 0.4
+    #: Ground-speed sensor mount (m) in the vehicle frame (x forward from the middle of the
+    #: track contact, y left, z up from the ground at ride height): hull front, belly height.
+    speed_sensor_position: tuple[float, float, float] = (2.43, 0.0, 0.43)
+    #: Accelerometer mount (m), same frame: on the hull floor above the middle of the contact.
+    accelerometer_position: tuple[float, float, float] = (0.0, 0.0, 0.5)
 
 
 @dataclass(frozen=True)

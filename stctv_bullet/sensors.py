@@ -36,10 +36,12 @@ class Measurements:
 class Encoder:
     """An incremental encoder on a sprocket, with a speed estimate that works at low speed.
 
-    The angle is quantised to whole counts. The speed is the count change over a window that
-    starts at ``min_window`` and grows (up to ``max_window``) until it spans ``min_counts``
-    counts: short windows when fast (little lag), long ones when slow (fewer than one count per
-    control period would otherwise read as zero or as bursts).
+    The angle is quantised to whole counts. The speed is the count change over a window whose
+    length is set by the previous estimate: long enough to span ``min_counts`` counts at that
+    speed, and between ``min_window`` and ``max_window``. Short windows when fast (little lag),
+    long ones when slow, where fewer than one count per control period would otherwise read as
+    zero or as bursts. The window is chosen before the counts are looked at, so the quantisation
+    error averages out instead of biasing the estimate.
 
     Parameters
     ----------
@@ -48,7 +50,7 @@ class Encoder:
     min_window, max_window : float
         Bounds of the measuring window (s).
     min_counts : int
-        Count change that ends the window growth.
+        Counts the window should span at the current speed.
     """
 
     def __init__(
@@ -60,6 +62,7 @@ class Encoder:
         self._max_window = max_window
         self._min_counts = min_counts
         self._history: deque[tuple[float, int]] = deque()
+        self._speed = 0.0
 
     def count(self, theta: float) -> int:
         """The whole count for a sprocket angle (rad)."""
@@ -70,17 +73,20 @@ class Encoder:
         count = self.count(theta)
         history = self._history
         history.append((t, count))
-        while history and t - history[0][0] > self._max_window + 1e-12:
-            history.popleft()
-        speed = 0.0
-        for t_old, count_old in reversed(history):
-            window = t - t_old
-            if window < self._min_window - 1e-12:
-                continue
-            speed = (count - count_old) * self._rad_per_count / window
-            if abs(count - count_old) >= self._min_counts:
+        while len(history) > 1 and t - history[1][0] >= self._max_window - 1e-12:
+            history.popleft()  # keep one sample at or beyond the longest window
+        counts_per_s = abs(self._speed) * self._counts_per_rad
+        window = self._max_window
+        if counts_per_s * self._max_window > self._min_counts:
+            window = max(self._min_window, self._min_counts / counts_per_s)
+        t_old, count_old = history[0]
+        for sample in reversed(history):
+            if t - sample[0] >= window - 1e-12:
+                t_old, count_old = sample
                 break
-        return speed
+        if t > t_old:
+            self._speed = (count - count_old) * self._rad_per_count / (t - t_old)
+        return self._speed
 
 
 class SensorSuite:

@@ -1,0 +1,257 @@
+"""The ``stctv-bullet`` command line.
+
+Exit status: 0 done, 2 bad input (scenario, options, output folder), 3 the simulation diverged,
+130 interrupted by Ctrl-C (SIGINT), 143 stopped by SIGTERM. Every error is one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .loop import RunInterrupted, RunResult
+from .params import TERRAIN_PRESETS, VEHICLE_PRESETS, Scenario
+from .results import atomic_write_text, format_number
+
+DEFAULT_SCENARIO = "accel_frozen_snow"
+EXIT_BAD_INPUT = 2
+EXIT_DIVERGED = 3
+
+
+class CliError(Exception):
+    """A one-line error for the user, with its exit status."""
+
+    def __init__(self, message: str, status: int = EXIT_BAD_INPUT) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``table.key=value`` -> (``"table.key"``, value), the value read as TOML (else a string)."""
+    key, sep, value = text.partition("=")
+    if not sep or "." not in key:
+        raise CliError(f"--set {text!r}: expected table.key=value, e.g. controller.eta=8000")
+    return key.strip(), parse_value(value.strip())
+
+
+def parse_value(text: str) -> Any:
+    """A TOML value (number, boolean, quoted string), or the bare text as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
+    """Find, read, override and validate a scenario; errors become :class:`CliError`."""
+    from .scenario import ScenarioError, apply_overrides, find_scenario, read_scenario_dict, \
+        scenario_from_dict
+
+    try:
+        path = find_scenario(name)
+        data = read_scenario_dict(path)
+        if overrides:
+            data = apply_overrides(data, dict(parse_assignment(o) for o in overrides))
+        return scenario_from_dict(data, source=str(path))
+    except ScenarioError as err:
+        raise CliError(str(err)) from None
+
+
+def _print_summary(result: RunResult) -> None:
+    m = result.summary()
+    rows = [
+        ("scenario", m["scenario"], ""),
+        ("engine", m["engine"], ""),
+        ("status", m["status"], ""),
+        ("slip target", m["slip_target"], "-"),
+        ("final speed", m["final_speed"], "m/s"),
+        ("distance", m["distance"], "m"),
+        ("max slip", m["max_slip"], "-"),
+        ("final slip", m["final_slip"], "-"),
+        ("settling time", m["settling_time"], "s"),
+    ]
+    if "stop_time" in m:
+        rows += [("stop time", m["stop_time"], "s"), ("stop distance", m["stop_distance"], "m")]
+    for label, value, unit in rows:
+        if isinstance(value, float):
+            value = f"{value:.4g}"
+        elif value is None:
+            value = "-"
+        print(f"  {label:<14} {value:>12} {unit}")
+
+
+def _exit_status(result: RunResult) -> int:
+    if result.status == "diverged":
+        print(f"error: {result.scenario.name} [{result.engine}] diverged: {result.reason}; "
+              "trajectory so far kept", file=sys.stderr)
+        return EXIT_DIVERGED
+    if result.status == "interrupted":
+        return 128 + (result.signal_number or signal.SIGINT)
+    return 0
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise RunInterrupted(signum)
+
+
+def _default_out(command: str, scenario: Scenario) -> Path:
+    return Path("results") / (scenario.name if command == "run" else f"{scenario.name}_compare")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .runner import OutputError, prepare_output_dir, run_scenario, write_run
+
+    scenario = load(args.scenario, args.set)
+    out = Path(args.out) if args.out else _default_out("run", scenario)
+    try:
+        prepare_output_dir(out)
+    except OutputError as err:
+        raise CliError(str(err)) from None
+    result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
+    for path in write_run(result, out):
+        print(f"wrote {path}")
+    _print_summary(result)
+    return _exit_status(result)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare_runs
+    from .runner import ENGINES, OutputError, prepare_output_dir, run_scenario, write_run
+
+    scenario = load(args.scenario, args.set)
+    out = Path(args.out) if args.out else _default_out("compare", scenario)
+    try:
+        for engine in ENGINES:
+            prepare_output_dir(out / engine)
+    except OutputError as err:
+        raise CliError(str(err)) from None
+    results = {}
+    for engine in ENGINES:
+        results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
+        for path in write_run(results[engine], out / engine):
+            print(f"wrote {path}")
+        if results[engine].status in ("diverged", "interrupted"):
+            return _exit_status(results[engine])
+    for path in compare_runs(results, out):
+        print(f"wrote {path}")
+    for engine in ENGINES:
+        _print_summary(results[engine])
+    return max(_exit_status(r) for r in results.values())
+
+
+def cmd_terrain(args: argparse.Namespace) -> int:
+    from .plots import plot_terrain
+    from .runner import OutputError, prepare_output_dir
+    from .terrain import peak_slip, tractive_force
+
+    if args.preset not in TERRAIN_PRESETS:
+        raise CliError(f"terrain preset {args.preset!r} does not exist; "
+                       f"allowed: {', '.join(TERRAIN_PRESETS)}")
+    vehicle = VEHICLE_PRESETS["m113"]
+    terrain = TERRAIN_PRESETS[args.preset]
+    out = Path(args.out) if args.out else Path("results") / "terrain" / args.preset
+    try:
+        prepare_output_dir(out)
+    except OutputError as err:
+        raise CliError(str(err)) from None
+    weight = vehicle.weight
+    slip = np.linspace(-1.0, 1.0, 401)
+    traction = tractive_force(slip, weight, vehicle, terrain)
+    peak = peak_slip(vehicle, terrain)
+    peak_ratio = tractive_force(peak, weight, vehicle, terrain) / weight
+    lines = ["slip,traction_ratio,traction"]
+    lines += [f"{format_number(i)},{format_number(h / weight)},{format_number(h)}"
+              for i, h in zip(slip, traction)]
+    csv_path = out / "terrain.csv"
+    atomic_write_text(csv_path, "\n".join(lines) + "\n")
+    png_path = out / "terrain.png"
+    plot_terrain(slip, traction / weight, peak, peak_ratio, png_path,
+                 f"{args.preset}: traction of both tracks (m113, W = {weight / 1000:.1f} kN)")
+    print(f"wrote {csv_path}\nwrote {png_path}")
+    print(f"  peak slip {peak:.4f}, H/W at peak {peak_ratio:.4f}, "
+          f"H/W at slip 1: {tractive_force(1.0, weight, vehicle, terrain) / weight:.4f}")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from .runner import ENGINES
+    from .scenario import list_scenarios
+    from .terrain import peak_slip
+
+    print("scenarios:")
+    for name, description in list_scenarios():
+        print(f"  {name:<28} {description}")
+    print("terrain presets:")
+    vehicle = VEHICLE_PRESETS["m113"]
+    for name, terrain in TERRAIN_PRESETS.items():
+        print(f"  {name:<28} Kw = {terrain.kw:g} m, peak slip {peak_slip(vehicle, terrain):.3f}")
+    print("vehicle presets:")
+    for name, v in VEHICLE_PRESETS.items():
+        print(f"  {name:<28} M = {v.mass:g} kg, r = {v.r:g} m, Jw = {v.jw:g} kg m^2 per side")
+    print(f"engines: {', '.join(ENGINES)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the command line."""
+    from .runner import ENGINES
+
+    parser = argparse.ArgumentParser(
+        prog="stctv-bullet",
+        description="STCTV traction control of a tracked vehicle on frozen snow: "
+                    "the paper's model and a PyBullet multibody.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def scenario_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                       help=f"scenario name or .toml path (default {DEFAULT_SCENARIO})")
+        p.add_argument("--out", help="results folder (default results/<scenario>/)")
+        p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                       help="override a scenario key, e.g. --set controller.eta=8000")
+
+    p_run = sub.add_parser("run", help="run a scenario on one engine")
+    scenario_args(p_run)
+    p_run.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                       help=f"plant to drive (default {ENGINES[0]})")
+    p_run.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    p_run.set_defaults(func=cmd_run)
+
+    p_cmp = sub.add_parser("compare", help="run a scenario on both engines and compare them")
+    scenario_args(p_cmp)
+    p_cmp.set_defaults(func=cmd_compare)
+
+    p_ter = sub.add_parser("terrain", help="write the traction-vs-slip curve of a terrain")
+    p_ter.add_argument("preset", nargs="?", default="frozen_snow",
+                       help="terrain preset (default frozen_snow)")
+    p_ter.add_argument("--out", help="folder (default results/terrain/<preset>/)")
+    p_ter.set_defaults(func=cmd_terrain)
+
+    p_list = sub.add_parser("list", help="list scenarios, presets and engines")
+    p_list.set_defaults(func=cmd_list)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        return args.func(args)
+    except CliError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return err.status
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except RunInterrupted as err:
+        print("interrupted", file=sys.stderr)
+        return 128 + err.signal_number
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,152 @@
+"""Figures: the paper's slip-vs-time plot with speeds, torques and S, the terrain curve, and the
+overlay of two engines. Rendered off-screen with matplotlib's Agg canvas (no pyplot state)."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .results import atomic_write_bytes
+
+#: Metadata left out of the PNG so that the same run gives the same bytes.
+_PNG_METADATA = {"Software": None}
+
+
+def _save(fig: Figure, path: str | Path) -> None:
+    FigureCanvasAgg(fig)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110, metadata=_PNG_METADATA)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def plot_run(
+    columns: Mapping[str, np.ndarray],
+    path: str | Path,
+    title: str,
+    slip_target: float,
+    peak_slip: float,
+) -> None:
+    """The run figure: slip vs time (the paper's figure), speeds, torques, S with +-Phi.
+
+    Parameters
+    ----------
+    columns : mapping of str to ndarray
+        Trajectory columns (``t, slip, slip_meas, va, vt, va_meas, vt_meas, torque_cmd, torque,
+        s, phi``).
+    path : str or Path
+        PNG file to write (atomically).
+    title : str
+        Figure title.
+    slip_target : float
+        i_d, drawn as a line (-).
+    peak_slip : float
+        Slip of the terrain's traction peak, with the run's sign (-).
+    """
+    t = columns["t"]
+    fig = Figure(figsize=(8.0, 10.0))
+    ax_slip, ax_speed, ax_torque, ax_s = fig.subplots(4, 1, sharex=True)
+
+    ax_slip.plot(t, columns["slip_meas"], color="0.7", lw=0.8, label="measured")
+    ax_slip.plot(t, columns["slip"], color="C0", lw=1.5, label="true")
+    ax_slip.axhline(slip_target, color="C3", ls="--", lw=1.0, label=f"target i_d = {slip_target:g}")
+    ax_slip.axhline(peak_slip, color="C2", ls=":", lw=1.0, label=f"traction peak {peak_slip:.3f}")
+    ax_slip.set_ylabel("slip ratio (-)")
+    ax_slip.set_title(title)
+    ax_slip.legend(loc="best", fontsize=8)
+
+    ax_speed.plot(t, columns["va"], color="C0", label="va (vehicle)")
+    ax_speed.plot(t, columns["vt"], color="C1", label="vt = r omega (track)")
+    ax_speed.plot(t, columns["va_meas"], color="C0", ls=":", lw=0.8, label="va estimated")
+    ax_speed.plot(t, columns["vt_meas"], color="C1", ls=":", lw=0.8, label="vt measured")
+    ax_speed.set_ylabel("speed (m/s)")
+    ax_speed.legend(loc="best", fontsize=8)
+
+    ax_torque.plot(t, columns["torque_cmd"], color="0.6", lw=0.8, label="command")
+    ax_torque.plot(t, columns["torque"], color="C4", label="applied")
+    ax_torque.set_ylabel("torque per sprocket (N m)")
+    ax_torque.legend(loc="best", fontsize=8)
+
+    s, phi = columns["s"], columns["phi"]
+    ax_s.plot(t, s, color="C0", label="S")
+    ax_s.plot(t, phi, color="C3", ls="--", lw=0.8, label="+-Phi (boundary layer)")
+    ax_s.plot(t, -phi, color="C3", ls="--", lw=0.8)
+    span = max(float(np.max(np.abs(s))) if len(s) else 1.0, 1e-3)
+    ax_s.set_ylim(-1.3 * span, 1.3 * span)  # Phi grows to eta/lam, far beyond S
+    ax_s.set_ylabel("S (m/s)")
+    ax_s.set_xlabel("time (s)")
+    ax_s.legend(loc="best", fontsize=8)
+    for ax in (ax_slip, ax_speed, ax_torque, ax_s):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_terrain(slip: np.ndarray, traction_ratio: np.ndarray, peak: float, peak_ratio: float,
+                 path: str | Path, title: str) -> None:
+    """H/W against slip with the peak marked.
+
+    Parameters
+    ----------
+    slip, traction_ratio : ndarray
+        The curve (-).
+    peak, peak_ratio : float
+        Slip and H/W of the driving peak (-).
+    path : str or Path
+        PNG file to write.
+    title : str
+        Figure title.
+    """
+    fig = Figure(figsize=(7.0, 4.5))
+    ax = fig.subplots()
+    ax.plot(slip, traction_ratio, color="C0")
+    ax.plot([peak, -peak], [peak_ratio, -peak_ratio], "o", color="C3",
+            label=f"peak: i = {peak:.3f}, H/W = {peak_ratio:.3f}")
+    ax.axhline(0.0, color="0.5", lw=0.5)
+    ax.axvline(0.0, color="0.5", lw=0.5)
+    ax.set_xlabel("slip ratio i (-)")
+    ax.set_ylabel("traction / weight H/W (-)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_comparison(runs: Mapping[str, Mapping[str, np.ndarray]], path: str | Path, title: str,
+                    slip_target: float) -> None:
+    """Overlay of several engines' runs of one scenario: slip, speeds and torque.
+
+    Parameters
+    ----------
+    runs : mapping of engine name to trajectory columns
+    path : str or Path
+        PNG file to write.
+    title : str
+        Figure title.
+    slip_target : float
+        i_d (-).
+    """
+    fig = Figure(figsize=(8.0, 8.0))
+    ax_slip, ax_speed, ax_torque = fig.subplots(3, 1, sharex=True)
+    for k, (engine, cols) in enumerate(runs.items()):
+        color = f"C{k}"
+        ax_slip.plot(cols["t"], cols["slip"], color=color, label=engine)
+        ax_speed.plot(cols["t"], cols["va"], color=color, label=f"{engine} va")
+        ax_speed.plot(cols["t"], cols["vt"], color=color, ls="--", label=f"{engine} vt")
+        ax_torque.plot(cols["t"], cols["torque"], color=color, label=engine)
+    ax_slip.axhline(slip_target, color="0.3", ls=":", label=f"i_d = {slip_target:g}")
+    ax_slip.set_ylabel("slip ratio (-)")
+    ax_slip.set_title(title)
+    ax_speed.set_ylabel("speed (m/s)")
+    ax_torque.set_ylabel("torque per sprocket (N m)")
+    ax_torque.set_xlabel("time (s)")
+    for ax in (ax_slip, ax_speed, ax_torque):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)

@@ -1,0 +1,157 @@
+"""Running a scenario on an engine and writing its results folder.
+
+A results folder holds ``trajectory.csv`` (one row per control tick), ``summary.json`` (metrics,
+units, provenance) and ``plot.png``. Every file is written atomically, and nothing in it depends
+on the clock, the working directory or the machine's paths, so the same scenario and seed give
+the same bytes.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .loop import RunResult, run_closed_loop
+from .params import Scenario
+from .plants.base import Plant
+from .plots import plot_run
+from .results import COLUMN_DESCRIPTIONS, atomic_write_text, json_text
+from .terrain import peak_slip
+
+#: Engines by name; the first is the default of ``run``.
+ENGINES = ("bullet", "analytic")
+
+
+class OutputError(OSError):
+    """The results folder cannot be created or written."""
+
+
+def make_plant(engine: str, scenario: Scenario, gui: bool = False) -> Plant:
+    """Build a fresh plant of the named engine for a scenario.
+
+    Parameters
+    ----------
+    engine : {"bullet", "analytic"}
+    scenario : Scenario
+    gui : bool
+        Open PyBullet's window (bullet engine only; needs a display).
+    """
+    if engine == "analytic":
+        from .plants.analytic import AnalyticPlant
+
+        return AnalyticPlant(scenario)
+    if engine == "bullet":
+        from .plants.bullet import BulletPlant
+
+        return BulletPlant(scenario, gui=gui)
+    raise ValueError(f"unknown engine {engine!r}; allowed: {', '.join(ENGINES)}")
+
+
+def run_scenario(scenario: Scenario, engine: str, gui: bool = False,
+                 progress: bool = False) -> RunResult:
+    """Run a scenario on an engine, with a progress bar on stderr if asked for.
+
+    The bar appears only once a run has taken more than a second, and only on a terminal.
+    """
+    plant = make_plant(engine, scenario, gui=gui)
+    bar = None
+    callback = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(scenario.run.duration, 6), unit="s", delay=1.0, file=sys.stderr,
+                   desc=f"{scenario.name} [{engine}]", disable=None, leave=False,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s sim "
+                              "[{elapsed}<{remaining}]")
+        last = [0.0]
+
+        def callback(t: float) -> None:
+            if t - last[0] >= 0.05:
+                bar.update(t - last[0])
+                last[0] = t
+
+    try:
+        return run_closed_loop(scenario, plant, engine, progress=callback)
+    finally:
+        plant.close()
+        if bar is not None:
+            bar.close()
+
+
+def prepare_output_dir(path: str | Path) -> Path:
+    """Create the results folder and prove it is writable, before any simulation runs.
+
+    Raises
+    ------
+    OutputError
+        With a one-line message naming the folder.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise OutputError(f"{path}: cannot write results there ({err.strerror or err})") from None
+    return path
+
+
+def summary_document(result: RunResult) -> dict[str, Any]:
+    """The content of ``summary.json`` for a run."""
+    scenario = result.scenario
+    units = result.trajectory.units
+    metrics = result.summary()
+    metric_units = {
+        "duration": "s", "final_speed": "m/s", "distance": "m", "max_slip": "-",
+        "final_slip": "-", "slip_target": "-", "settling_time": "s", "stop_time": "s",
+        "stop_distance": "m",
+    }
+    return {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "source": Path(scenario.source).name if scenario.source else "",
+        "engine": result.engine,
+        "version": __version__,
+        "status": result.status,
+        "interrupted": result.status == "interrupted",
+        "reason": result.reason,
+        "vehicle": scenario.vehicle_preset,
+        "terrain": scenario.terrain_preset,
+        "sensors": "ideal" if scenario.sensors.ideal else f"realistic, seed {scenario.sensors.seed}",
+        "traction_control": scenario.controller.enabled,
+        "metrics": {k: v for k, v in metrics.items() if k in metric_units},
+        "metric_units": {k: u for k, u in metric_units.items() if k in metrics},
+        "settling_band": 0.02,
+        "rows": len(result.trajectory.rows),
+        "columns": {
+            name: {"unit": unit, "description": COLUMN_DESCRIPTIONS.get(name, "engine quantity")}
+            for name, unit in units.items()
+        },
+    }
+
+
+def write_run(result: RunResult, out_dir: str | Path, plot: bool = True) -> list[Path]:
+    """Write ``trajectory.csv``, ``summary.json`` and ``plot.png`` of a run into a folder."""
+    out_dir = Path(out_dir)
+    scenario = result.scenario
+    written = []
+    csv_path = out_dir / "trajectory.csv"
+    atomic_write_text(csv_path, result.trajectory.csv_text())
+    written.append(csv_path)
+    summary_path = out_dir / "summary.json"
+    atomic_write_text(summary_path, json_text(summary_document(result)))
+    written.append(summary_path)
+    if plot and result.trajectory.rows:
+        peak = peak_slip(scenario.vehicle, scenario.terrain)
+        sign = -1.0 if scenario.braking else 1.0
+        plot_path = out_dir / "plot.png"
+        plot_run(result.trajectory.as_dict(), plot_path,
+                 f"{scenario.name} [{result.engine}]: slip ratio vs time",
+                 result.slip_target, sign * peak)
+        written.append(plot_path)
+    return written

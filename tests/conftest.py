@@ -1,0 +1,32 @@
+"""Shared helpers: the shipped scenarios as dataclasses, and a cache of analytic runs."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+
+from stctv_bullet.loop import RunResult, run_closed_loop
+from stctv_bullet.params import Scenario
+from stctv_bullet.plants.analytic import AnalyticPlant
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ("accel_frozen_snow", "accel_frozen_snow_no_tc", "brake_frozen_snow",
+           "brake_frozen_snow_no_tc")
+
+
+def shipped(name: str, ideal: bool | None = None) -> Scenario:
+    """A shipped scenario, optionally with ideal (or realistic) sensors."""
+    from stctv_bullet.scenario import load_scenario
+
+    scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    if ideal is not None:
+        scenario = replace(scenario, sensors=replace(scenario.sensors, ideal=ideal))
+    return scenario
+
+
+@lru_cache(maxsize=None)
+def analytic_run(name: str, ideal: bool) -> RunResult:
+    """A shipped scenario run once on the analytic plant (cached: runs are deterministic)."""
+    scenario = shipped(name, ideal)
+    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")

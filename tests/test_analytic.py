@@ -1,0 +1,161 @@
+"""The closed loop on the paper's model: reference results, balances, the paper's phenomena."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import analytic_run, shipped
+from stctv_bullet.loop import run_closed_loop
+from stctv_bullet.params import InitialState
+from stctv_bullet.plants.analytic import AnalyticPlant
+from stctv_bullet.terrain import peak_slip, sprocket_friction
+
+PEAK = 0.2002  # peak slip of frozen_snow, checked in test_terrain
+
+
+# PHYSICS section 7 (ideal sensors, RK4 at 1 kHz): final speed or stopping distance and time.
+@pytest.mark.parametrize(
+    "name, key, expected",
+    [
+        ("accel_frozen_snow", "final_speed", 13.8),
+        ("accel_frozen_snow_no_tc", "final_speed", 12.3),
+        ("brake_frozen_snow", "stop_distance", 33.0),
+        ("brake_frozen_snow", "stop_time", 4.4),
+        ("brake_frozen_snow_no_tc", "stop_distance", 37.0),
+        ("brake_frozen_snow_no_tc", "stop_time", 5.0),
+    ],
+)
+def test_reference_results(name: str, key: str, expected: float) -> None:
+    # The reference numbers are given to 3 significant figures; 1 % is the issue's bound.
+    assert analytic_run(name, True).summary()[key] == pytest.approx(expected, rel=0.01)
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_slip_settles_on_target(name: str) -> None:
+    result = analytic_run(name, True)
+    cols = result.trajectory.as_dict()
+    controlled = np.array(result.controlled)
+    summary = result.summary()
+    assert summary["settling_time"] is not None and summary["settling_time"] < 1.0
+    late = controlled & (cols["t"] > summary["settling_time"] + 0.5)
+    assert np.max(np.abs(cols["slip"][late] - result.slip_target)) < 0.005
+
+
+def test_uncontrolled_drive_spins_into_the_unstable_region() -> None:
+    cols = analytic_run("accel_frozen_snow_no_tc", True).trajectory.as_dict()
+    after = cols["t"] >= 1.0
+    assert np.all(cols["slip"][after] > PEAK + 0.1)  # past the peak and staying there
+    assert cols["slip"][-1] == pytest.approx(0.57, abs=0.01)  # PHYSICS section 7: ~0.57
+    # beyond the peak the traction falls as the slip grows: the unstable branch
+    assert cols["traction"][-1] < np.max(cols["traction"])
+
+
+def test_uncontrolled_brake_locks_the_track() -> None:
+    cols = analytic_run("brake_frozen_snow_no_tc", True).trajectory.as_dict()
+    locked = cols["t"] > 1.0  # the brake torque ramps up for 0.1 s; the track stops at 0.81 s
+    assert np.all(cols["vt"][locked] == 0.0)
+    assert np.all(cols["slip"][locked & (cols["va"] > 0.1)] == -1.0)
+
+
+def test_traction_control_wins_by_the_reference_margins() -> None:
+    accel = analytic_run("accel_frozen_snow", True).summary()["final_speed"]
+    accel_no = analytic_run("accel_frozen_snow_no_tc", True).summary()["final_speed"]
+    brake = analytic_run("brake_frozen_snow", True).summary()["stop_distance"]
+    brake_no = analytic_run("brake_frozen_snow_no_tc", True).summary()["stop_distance"]
+    # PHYSICS section 7: 13.8 vs 12.3 m/s, 33.0 vs 37.0 m
+    assert accel - accel_no == pytest.approx(1.5, abs=0.15)
+    assert brake_no - brake == pytest.approx(4.0, abs=0.4)
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_realistic_sensors_still_settle(name: str) -> None:
+    result = analytic_run(name, False)
+    cols = result.trajectory.as_dict()
+    window = np.array(result.controlled) & (cols["t"] >= 1.5)
+    assert window.sum() > 1000
+    assert np.max(np.abs(cols["slip"][window] - result.slip_target)) <= 0.03
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "accel_frozen_snow_no_tc",
+                                  "brake_frozen_snow", "brake_frozen_snow_no_tc"])
+def test_force_balance_of_eq2_and_eq3_from_the_columns(name: str) -> None:
+    scenario = shipped(name, True)
+    v = scenario.vehicle
+    cols = analytic_run(name, True).trajectory.as_dict()
+    t, va, vt, h, r, torque = (cols[k] for k in ("t", "va", "vt", "traction", "resistance",
+                                                 "torque"))
+    dt = np.diff(t)
+    # The traction rises from 0 to 0.3 W within milliseconds of a start from rest: too fast for
+    # a trapezoid on 1 ms samples, so the first 20 ms are left out of the check.
+    after_start = t[:-1] > 0.02
+    # eq. 2: M va' = H - R, trapezoid over each control period (second-order accurate)
+    lhs = v.mass * np.diff(va) / dt
+    rhs = 0.5 * ((h - r)[1:] + (h - r)[:-1])
+    scale = np.max(np.abs(h))
+    assert np.max(np.abs(lhs - rhs)[after_start]) < 2e-3 * scale
+    # eq. 3 per side: (Jw / r) vt' = T - Tw - r H / 2, with T held over the period. A locked
+    # track (the brake absorbs the torque) has no motion to balance; nor has a period in which
+    # the track comes to rest (it moves at most ~0.03 m/s per period).
+    moving = (vt[1:] > 0.05) & (vt[:-1] > 0.05) & after_start
+    side = torque[:-1] - sprocket_friction(vt, v)[:-1] * 0.5 \
+        - sprocket_friction(vt, v)[1:] * 0.5 - v.r * 0.25 * (h[1:] + h[:-1])
+    lhs3 = v.jw / v.r * np.diff(vt) / dt
+    assert np.max(np.abs((lhs3 - side)[moving])) < 2e-3 * np.max(np.abs(torque))
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "accel_frozen_snow_no_tc",
+                                  "brake_frozen_snow", "brake_frozen_snow_no_tc"])
+def test_energy_balance(name: str) -> None:
+    """Work of the torques = change of kinetic energy + losses, within 0.5 %.
+
+    Losses: resistance R va, sprocket friction 2 Tw omega, slip H (vt - va); a locked track's
+    brake does no work. Kinetic energy: M va^2 / 2 + 2 Jw omega^2 / 2.
+    """
+    scenario = shipped(name, True)
+    v = scenario.vehicle
+    cols = analytic_run(name, True).trajectory.as_dict()
+    t, va, vt, h, r, torque = (cols[k] for k in ("t", "va", "vt", "traction", "resistance",
+                                                 "torque"))
+    omega = vt / v.r
+    trap = lambda y: float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+    work = float(np.sum(2.0 * torque[:-1] * 0.5 * (omega[1:] + omega[:-1]) * np.diff(t)))
+    kinetic = 0.5 * v.mass * va**2 + v.jw * omega**2
+    losses = trap(r * va) + trap(2.0 * sprocket_friction(vt, v) * omega) + trap(h * (vt - va))
+    balance = kinetic[-1] - kinetic[0] + losses
+    assert work == pytest.approx(balance, rel=5e-3)
+    # and the terms are not trivially zero: the check has something to check
+    assert abs(balance) > 1e4
+
+
+def test_brake_never_spins_a_track_backwards() -> None:
+    for name in ("brake_frozen_snow", "brake_frozen_snow_no_tc"):
+        assert np.min(analytic_run(name, True).trajectory.column("vt")) >= 0.0
+    # a full brake on a slow vehicle, held well after it stops
+    scenario = shipped("brake_frozen_snow_no_tc", True)
+    scenario = replace(scenario, initial=InitialState(va=0.3, vt=0.3, torque=-10_000.0))
+    plant = AnalyticPlant(scenario)
+    plant.reset()
+    for _ in range(2000):
+        state = plant.advance(-10_000.0, -10_000.0, 1)
+        assert state.vt_left >= 0.0
+
+
+def test_same_scenario_same_trajectory() -> None:
+    scenario = shipped("accel_frozen_snow", False)
+    a = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+    b = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+    assert a.trajectory.csv_text() == b.trajectory.csv_text()
+    other_seed = replace(scenario, sensors=replace(scenario.sensors, seed=2))
+    c = run_closed_loop(other_seed, AnalyticPlant(other_seed), "analytic")
+    assert c.trajectory.csv_text() != a.trajectory.csv_text()
+
+
+def test_peak_target_uses_the_terrains_peak() -> None:
+    scenario = shipped("accel_frozen_snow", True)
+    scenario = replace(scenario, controller=replace(scenario.controller, slip_target="peak"))
+    result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+    assert result.slip_target == pytest.approx(peak_slip(scenario.vehicle, scenario.terrain))
+    assert result.trajectory.column("slip")[-1] == pytest.approx(result.slip_target, abs=0.005)

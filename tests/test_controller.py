@@ -1,0 +1,136 @@
+"""The STCTV law: reaching and boundary-layer dynamics of S, driver bounds, the actuator."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import shipped
+from stctv_bullet.actuator import Actuator
+from stctv_bullet.controller import StctvController, saturation, sliding_surface
+from stctv_bullet.estimators import Estimate
+from stctv_bullet.loop import run_closed_loop
+from stctv_bullet.params import DriverParams, InitialState, RunParams
+from stctv_bullet.plants.analytic import AnalyticPlant
+
+
+def unlimited(name: str, va: float, vt: float, **controller):
+    """A shipped scenario with ideal sensors and no actuator or driver limit in the way."""
+    s = shipped(name, ideal=True)
+    sign = -1.0 if s.braking else 1.0
+    return replace(
+        s,
+        run=replace(s.run, duration=0.6),
+        initial=InitialState(va=va, vt=vt, torque=0.0),
+        driver=DriverParams(torque=sign * 1e9),
+        controller=replace(s.controller, torque_max=1e12, torque_rate_max=1e15, **controller),
+    )
+
+
+@pytest.mark.parametrize("name, va, vt", [("accel_frozen_snow", 5.0, 5.0),
+                                          ("brake_frozen_snow", 10.0, 10.0)])
+def test_switching_law_gives_constant_reaching_rate(name: str, va: float, vt: float) -> None:
+    """Plain ``eta sgn(S)``: dS/dt = -eta sgn(S) until the surface is reached (appendix eq. 8)."""
+    eta = 4.0
+    scenario = unlimited(name, va, vt, eta=eta)
+    result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic", boundary_layer=False)
+    cols = result.trajectory.as_dict()
+    s0 = cols["s"][0]
+    reach = abs(s0) / eta
+    window = (cols["t"] > 0.01) & (cols["t"] < 0.9 * reach)
+    assert window.sum() > 50
+    slope = np.polyfit(cols["t"][window], cols["s"][window], 1)[0]
+    assert slope == pytest.approx(-eta * np.sign(s0), rel=0.01)
+    # once reached, S stays within one control period's worth of the reaching rate
+    after = cols["t"] > reach + 0.01
+    assert np.max(np.abs(cols["s"][after])) < 2 * eta * scenario.run.control_period
+
+
+@pytest.mark.parametrize("name, va, vt", [("accel_frozen_snow", 5.0, 5.0),
+                                          ("brake_frozen_snow", 10.0, 10.0)])
+def test_boundary_layer_gives_first_order_decay(name: str, va: float, vt: float) -> None:
+    """Inside the layer kbar sat(S/Phi) = lam S, so dS/dt = -lam S: S decays as exp(-lam t)."""
+    lam, eta = 8.0, 16_000.0
+    # Phi0 = eta/lam: the layer starts at its steady thickness, so S is inside from the start.
+    scenario = unlimited(name, va, vt, lam=lam, eta=eta, phi0=eta / lam)
+    result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+    cols = result.trajectory.as_dict()
+    assert np.all(np.abs(cols["s"]) < cols["phi"])
+    window = cols["t"] < 0.5
+    rate = np.polyfit(cols["t"][window], np.log(np.abs(cols["s"][window])), 1)[0]
+    # The torque is held over each 1 ms control period while the state moves on; that hold
+    # alone would put the discrete rate at -ln(1 - lam Tc)/Tc, 0.4 % above lam. Measured: 0.3 %.
+    assert -rate == pytest.approx(lam, rel=0.005)
+
+
+def test_boundary_layer_thickness_follows_its_ode() -> None:
+    scenario = shipped("accel_frozen_snow", ideal=True)
+    cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+    p = scenario.controller
+    expected = p.eta / p.lam + (p.phi0 - p.eta / p.lam) * np.exp(-p.lam * cols["t"])
+    np.testing.assert_allclose(cols["phi"], expected, rtol=1e-9, atol=1e-9)
+
+
+def test_sliding_surface_matches_the_papers_forms() -> None:
+    # driving: (1 - i_d) vt - va; braking: vt - (1 + i_d) va (PHYSICS section 1)
+    va, vt = 8.0, 11.0
+    i = (vt - va) / vt
+    assert sliding_surface(i, 0.2, va, vt) == pytest.approx(0.8 * vt - va)
+    va, vt = 11.0, 8.0
+    i = vt / va - 1
+    assert sliding_surface(i, -0.2, va, vt) == pytest.approx(vt - 0.8 * va)
+    assert saturation(3.0) == 1.0 and saturation(-3.0) == -1.0 and saturation(0.25) == 0.25
+
+
+def test_law_is_the_equivalent_torque_on_the_surface() -> None:
+    """On S = 0 the law is the torque that holds S' = 0 exactly (eq. 4 with sat(0) = 0)."""
+    scenario = shipped("accel_frozen_snow", ideal=True)
+    v = scenario.vehicle
+    ctrl = StctvController(scenario)
+    va, vt = 10.0, 12.5  # slip exactly 0.2
+    accel, traction = 2.8, 35_000.0
+    torque, s = ctrl.law(Estimate(va=va, vt=vt, slip=0.2, accel=accel, traction=traction))
+    assert s == pytest.approx(0.0, abs=1e-12)
+    b2, b3 = v.r**2 / (2 * v.jw), v.r / v.jw
+    vt_rate = -v.tw0 * np.tanh(vt / 0.1) * b3 - b2 * traction + b3 * torque
+    assert (1 - 0.2) * vt_rate - accel == pytest.approx(0.0, abs=1e-9)  # S' = 0
+
+
+def test_controller_only_lowers_the_drivers_demand() -> None:
+    for name in ("accel_frozen_snow", "brake_frozen_snow"):
+        scenario = shipped(name, ideal=False)
+        cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+        driver = scenario.driver.torque
+        if driver > 0:
+            assert np.all((cols["torque_cmd"] <= driver) & (cols["torque_cmd"] >= 0.0))
+        else:
+            assert np.all((cols["torque_cmd"] >= driver) & (cols["torque_cmd"] <= 0.0))
+
+
+def test_disabled_controller_passes_the_driver_through_the_actuator() -> None:
+    scenario = shipped("brake_frozen_snow_no_tc", ideal=True)
+    cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+    assert np.all(cols["torque_cmd"] == scenario.driver.torque)
+    # rate limit 100 kN m/s from 0: -100 N m per 1 ms tick, -10 000 reached at 0.1 s
+    np.testing.assert_allclose(cols["torque"][:5], [-100.0, -200.0, -300.0, -400.0, -500.0])
+    assert cols["torque"][cols["t"] >= 0.0995].max() == pytest.approx(-10_000.0)
+
+
+def test_actuator_saturates_and_rate_limits() -> None:
+    act = Actuator(torque_max=1000.0, rate_max=5000.0, period=0.01, initial_torque=0.0)
+    out = [act.apply(1e6) for _ in range(25)]
+    assert out[0] == pytest.approx(50.0)
+    assert np.all(np.diff(out) <= 50.0 + 1e-9)
+    assert max(out) == 1000.0
+    assert act.apply(-1e6) == pytest.approx(950.0)
+
+
+def test_control_period_holds_the_torque() -> None:
+    """At 100 Hz control on a 1 kHz plant the torque changes once every 10 steps."""
+    scenario = shipped("accel_frozen_snow", ideal=True)
+    scenario = replace(scenario, run=RunParams(duration=1.0, dt=0.001, control_rate=100.0))
+    cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+    assert len(cols["t"]) == 101
+    np.testing.assert_allclose(np.diff(cols["t"]), 0.01, rtol=1e-9)

@@ -1,0 +1,120 @@
+"""Sensor models and estimators: quantisation, dead bands, seeded noise, filters."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from stctv_bullet.estimators import GroundSpeedFilter, StateEstimator
+from stctv_bullet.params import SensorParams, TerrainParams, VehicleParams
+from stctv_bullet.plants.base import PlantState
+from stctv_bullet.sensors import Encoder, SensorSuite
+
+PERIOD = 0.001
+
+
+def state(t: float, va: float = 5.0, theta: float = 0.0, vt: float = 5.0,
+          accel: float = 1.0) -> PlantState:
+    return PlantState(t=t, va=va, vt_left=vt, vt_right=vt, theta_left=theta, theta_right=theta,
+                      accel=accel, traction=0.0, resistance=0.0, distance=0.0)
+
+
+def encoder_speeds(omega: float, seconds: float = 0.5, **kw) -> np.ndarray:
+    params = SensorParams(**kw)
+    enc = Encoder(params.encoder_counts, params.encoder_min_window, params.encoder_max_window,
+                  params.encoder_min_counts)
+    ticks = np.arange(int(seconds / PERIOD) + 1)
+    return np.array([enc.read(k * PERIOD, omega * k * PERIOD + 0.1234) for k in ticks])
+
+
+def test_encoder_angle_is_quantised() -> None:
+    enc = Encoder(2048, 0.01, 0.1, 4)
+    step = 2 * math.pi / 2048
+    assert enc.count(0.0) == 0
+    assert enc.count(step * 0.999) == 0
+    assert enc.count(step * 1.001) == 1
+    assert enc.count(-step * 0.5) == -1
+
+
+@pytest.mark.parametrize("omega", [0.2, 2.0, 40.0, 60.0])
+def test_encoder_speed_is_accurate_from_crawl_to_full_speed(omega: float) -> None:
+    speeds = encoder_speeds(omega)
+    settled = speeds[200:]  # after the longest window has filled
+    # error bound: one count over the window in use (>= 10 ms, and spanning 4 counts)
+    counts_per_rad = 2048 / (2 * math.pi)
+    window = min(max(0.01, 4 / (omega * counts_per_rad)), 0.1)
+    bound = 1.0 / (counts_per_rad * window) + 1e-9
+    assert np.max(np.abs(settled - omega)) <= bound
+    assert abs(np.mean(settled) - omega) < 0.2 * bound + 0.01 * omega
+
+
+def test_encoder_reads_zero_when_still_and_never_bursts_at_crawl() -> None:
+    assert np.all(encoder_speeds(0.0) == 0.0)
+    crawl = encoder_speeds(0.2)[150:]
+    # a naive count difference per 1 ms tick would read 0 or 65 rad/s; the window does not
+    assert np.max(crawl) < 0.3
+
+
+def test_radar_has_a_dead_band_and_seeded_noise() -> None:
+    params = SensorParams(radar_noise=0.05, radar_min_speed=0.3, seed=7)
+    suite = SensorSuite(params, VehicleParams())
+    assert math.isnan(suite.read(state(0.0, va=0.2)).ground_speed)
+    readings = np.array([suite.read(state(k * PERIOD, va=5.0)).ground_speed
+                         for k in range(1, 4001)])
+    assert np.mean(readings) == pytest.approx(5.0, abs=4 * 0.05 / np.sqrt(4000))
+    assert np.std(readings) == pytest.approx(0.05, rel=0.05)
+    again = SensorSuite(params, VehicleParams())
+    again.read(state(0.0, va=0.2))
+    assert again.read(state(PERIOD)).ground_speed == pytest.approx(readings[0], abs=0)
+
+
+def test_accelerometer_noise_and_bias() -> None:
+    params = SensorParams(accel_noise=0.1, accel_bias=0.05, seed=3)
+    suite = SensorSuite(params, VehicleParams())
+    readings = np.array([suite.read(state(k * PERIOD, accel=2.0)).accel for k in range(4000)])
+    assert np.mean(readings) == pytest.approx(2.05, abs=4 * 0.1 / np.sqrt(4000))
+    assert np.std(readings) == pytest.approx(0.1, rel=0.05)
+
+
+def test_ideal_sensors_pass_the_truth_through() -> None:
+    v = VehicleParams()
+    suite = SensorSuite(SensorParams(ideal=True), v)
+    m = suite.read(state(0.3, va=0.01, vt=3.0, accel=1.5, theta=1.0))
+    assert (m.ground_speed, m.omega_left, m.accel) == (0.01, 3.0 / v.r, 1.5)
+
+
+def test_ground_speed_filter_tracks_the_radar_and_bridges_its_dead_band() -> None:
+    f = GroundSpeedFilter(time_constant=0.05, period=PERIOD, initial_speed=0.0)
+    accel = 2.0
+    estimates = []
+    for k in range(1, 2001):
+        v = accel * k * PERIOD
+        radar = v if v >= 0.3 else math.nan
+        estimates.append(f.update(radar, accel))
+    t = np.arange(1, 2001) * PERIOD
+    truth = accel * t
+    # inside the dead band the integrated accelerometer alone is exact here (no bias)
+    assert np.max(np.abs(np.array(estimates) - truth)[truth < 0.3]) < accel * PERIOD + 1e-12
+    assert np.max(np.abs(np.array(estimates) - truth)) < accel * PERIOD + 1e-9
+
+
+def test_model_estimator_uses_the_terrain_law() -> None:
+    from stctv_bullet.sensors import Measurements
+    from stctv_bullet.terrain import motion_resistance, tractive_force
+
+    v, snow = VehicleParams(), TerrainParams()
+    est = StateEstimator("model", SensorParams(ideal=True), v, snow, PERIOD, 0.0)
+    m = Measurements(t=0.0, omega_left=12.5 / v.r, omega_right=12.5 / v.r, ground_speed=10.0,
+                     accel=99.0)
+    e = est.update(m)
+    assert e.slip == pytest.approx(0.2)
+    assert e.traction == pytest.approx(tractive_force(0.2, v.weight, v, snow))
+    assert e.accel == pytest.approx((e.traction - motion_resistance(10.0, v, snow)) / v.mass)
+    with pytest.raises(ValueError):
+        StateEstimator("kalman", SensorParams(), v, snow, PERIOD, 0.0)
+    acc = StateEstimator("acceleration", SensorParams(ideal=True), v, snow, PERIOD, 0.0).update(m)
+    assert acc.traction == pytest.approx(v.mass * 99.0 + motion_resistance(10.0, v, snow))
+    assert replace(e).va == 10.0

@@ -1,0 +1,161 @@
+"""The snow physics against closed forms, quadrature and the reference table (PHYSICS 3, 5)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from stctv_bullet.params import TERRAIN_PRESETS, VehicleParams
+from stctv_bullet.terrain import (
+    compaction_resistance,
+    internal_resistance,
+    motion_resistance,
+    peak_slip,
+    piece_tractive_force,
+    shear_stress,
+    slip_ratio,
+    tractive_force,
+)
+
+VEHICLE = VehicleParams()
+SNOW = TERRAIN_PRESETS["frozen_snow"]
+W = VEHICLE.weight
+
+
+def quadrature_force(slip: float, x0: float, x1: float, load: float, width: float,
+                     terrain=SNOW, points: int = 200_001) -> float:
+    """int tau(|i| x) b dx over a piece by composite Simpson, independent of the closed form."""
+    x = np.linspace(x0, x1, points)
+    pressure = load / (width * (x1 - x0))
+    tau = shear_stress(abs(slip) * x, terrain.c + pressure * terrain.tan_phi, terrain)
+    h = (x1 - x0) / (points - 1)
+    simpson = h / 3.0 * (tau[0] + tau[-1] + 4.0 * tau[1:-1:2].sum() + 2.0 * tau[2:-1:2].sum())
+    return math.copysign(simpson * width, slip)
+
+
+@pytest.mark.parametrize("slip", [0.005, 0.05, 0.2, 0.5, 1.0, -0.3])
+@pytest.mark.parametrize("preset", ["frozen_snow", "snow_literature"])
+def test_closed_form_matches_quadrature(slip: float, preset: str) -> None:
+    terrain = TERRAIN_PRESETS[preset]
+    per_track = quadrature_force(slip, 0.0, VEHICLE.track_length, W / 2, VEHICLE.track_width,
+                                 terrain)
+    assert tractive_force(slip, W, VEHICLE, terrain) == pytest.approx(2 * per_track, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "slip, ratio", [(0.02, 0.106), (0.05, 0.207), (0.10, 0.286), (0.20, 0.318),
+                    (0.30, 0.310), (0.50, 0.290), (1.00, 0.270)])
+def test_reference_traction_table(slip: float, ratio: float) -> None:
+    # PHYSICS section 5 gives H/W to three decimals: half a unit of the last digit.
+    assert tractive_force(slip, W, VEHICLE, SNOW) / W == pytest.approx(ratio, abs=5e-4)
+
+
+def test_reference_resistances() -> None:
+    assert compaction_resistance(W, VEHICLE, SNOW) == pytest.approx(439.0, abs=0.5)
+    assert internal_resistance(0.0, VEHICLE.mass) == pytest.approx(2517.0, abs=0.5)
+
+
+@pytest.mark.parametrize("pieces", [1, 2, 5, 37])
+@pytest.mark.parametrize("slip", [1e-7, 0.01, 0.2, 0.9, -0.2, -1.0])
+def test_equal_pieces_reproduce_closed_form(pieces: int, slip: float) -> None:
+    x = np.linspace(0.0, VEHICLE.track_length, pieces + 1)
+    load = W / 2 / pieces
+    one_track = piece_tractive_force(slip, x[:-1], x[1:], np.full(pieces, load),
+                                     VEHICLE.track_width, SNOW).sum()
+    assert 2 * one_track == pytest.approx(tractive_force(slip, W, VEHICLE, SNOW), rel=1e-10)
+
+
+def test_piece_matches_quadrature_with_its_own_pressure() -> None:
+    # A rear piece carrying a heavy load: the shear there starts from |i| x0, not from zero.
+    got = piece_tractive_force(0.15, 1.6, 2.1, 30_000.0, VEHICLE.track_width, SNOW)
+    assert got == pytest.approx(quadrature_force(0.15, 1.6, 2.1, 30_000.0, VEHICLE.track_width),
+                                rel=1e-9)
+
+
+def test_load_transfer_to_the_rear_changes_traction() -> None:
+    # Same total load, shifted rearward where the shear displacement is larger: for slip below
+    # the peak the rear pieces are further up the shear curve, so traction rises.
+    x = np.linspace(0.0, VEHICLE.track_length, 6)
+    uniform = np.full(5, W / 10)
+    rearward = uniform * np.array([0.6, 0.8, 1.0, 1.2, 1.4])
+    f = lambda loads: piece_tractive_force(0.05, x[:-1], x[1:], loads, VEHICLE.track_width,
+                                           SNOW).sum()
+    assert rearward.sum() == pytest.approx(uniform.sum())
+    assert f(rearward) > f(uniform)
+
+
+def test_shear_law_shape() -> None:
+    tau_max = 10_000.0
+    assert shear_stress(0.0, tau_max, SNOW) == 0.0
+    assert shear_stress(SNOW.kw, tau_max, SNOW) == pytest.approx(tau_max, rel=1e-12)
+    assert shear_stress(60 * SNOW.kw, tau_max, SNOW) == pytest.approx(SNOW.kr * tau_max, rel=1e-12)
+    j = np.linspace(0.0, 5 * SNOW.kw, 2001)
+    assert np.max(shear_stress(j, tau_max, SNOW)) == pytest.approx(tau_max, rel=1e-5)
+
+
+def test_peak_slip() -> None:
+    peak = peak_slip(VEHICLE, SNOW)
+    assert peak == pytest.approx(0.20, abs=5e-4)  # the premise of the frozen_snow calibration
+    # u* = i* L / Kw = 2.13 for Kr = 0.66 (PHYSICS section 3)
+    assert peak * VEHICLE.track_length / SNOW.kw == pytest.approx(2.13, abs=0.005)
+    h = lambda i: tractive_force(i, W, VEHICLE, SNOW)
+    assert h(peak) / W == pytest.approx(0.844 * (2 * VEHICLE.track_width * VEHICLE.track_length
+                                                 * SNOW.c + W * SNOW.tan_phi) / W, rel=1e-3)
+    assert h(peak) > h(peak - 1e-3) and h(peak) > h(peak + 1e-3)
+    assert h(1.0) / h(peak) == pytest.approx(0.85, abs=0.005)
+    literature = peak_slip(VEHICLE, TERRAIN_PRESETS["snow_literature"])
+    assert 0.015 < literature < 0.025  # "near 2 % slip"
+
+
+def test_traction_is_odd_and_linear_at_small_slip() -> None:
+    for i in (1e-9, 1e-4, 0.07, 0.6):
+        assert tractive_force(-i, W, VEHICLE, SNOW) == -tractive_force(i, W, VEHICLE, SNOW)
+    assert tractive_force(0.0, W, VEHICLE, SNOW) == 0.0
+    stiffness = [tractive_force(i, W, VEHICLE, SNOW) / i for i in (1e-9, 1e-7, 1e-6)]
+    assert stiffness[0] == pytest.approx(stiffness[2], rel=1e-5)
+
+
+def test_scalar_and_array_paths_agree() -> None:
+    slips = np.array([-1.0, -0.2, -1e-6, 0.0, 1e-6, 2e-4, 0.2, 1.0])
+    array = tractive_force(slips, W, VEHICLE, SNOW)
+    scalar = [tractive_force(float(i), W, VEHICLE, SNOW) for i in slips]
+    np.testing.assert_allclose(array, scalar, rtol=1e-14, atol=0)
+    speeds = np.array([0.0, 0.05, 3.0, 20.0])
+    np.testing.assert_allclose(motion_resistance(speeds, VEHICLE, SNOW),
+                               [motion_resistance(float(v), VEHICLE, SNOW) for v in speeds],
+                               rtol=1e-14)
+
+
+def test_slip_ratio_signs_and_limits() -> None:
+    assert slip_ratio(8.0, 10.0) == pytest.approx(0.2)      # driving: 1 - va/vt
+    assert slip_ratio(10.0, 8.0) == pytest.approx(-0.2)     # braking: vt/va - 1
+    assert slip_ratio(10.0, 0.0) == -1.0                    # locked track
+    assert slip_ratio(0.0, 10.0) == 1.0                     # spinning on the spot
+    assert slip_ratio(0.0, 0.0) == 0.0
+    assert slip_ratio(0.0, 0.05) == pytest.approx(0.5)      # the 0.1 m/s floor
+
+
+def test_sinkage_is_capped_by_snow_depth() -> None:
+    deep = replace(SNOW, depth=10.0)
+    shallow = replace(SNOW, depth=0.05)
+    rc = compaction_resistance(W, VEHICLE, SNOW)
+    assert compaction_resistance(W, VEHICLE, deep) > rc > compaction_resistance(W, VEHICLE, shallow)
+    # uncapped: the full Bekker sinkage (p/k)^(1/n)
+    k = SNOW.kc / VEHICLE.track_width + SNOW.kphi
+    z = (W / (2 * VEHICLE.track_width * VEHICLE.track_length) / k) ** (1 / SNOW.n)
+    expected = 2 * VEHICLE.track_width * k * z ** (SNOW.n + 1) / (SNOW.n + 1)
+    assert compaction_resistance(W, VEHICLE, deep) == pytest.approx(expected, rel=1e-12)
+
+
+def test_resistance_vanishes_at_rest_and_opposes_motion() -> None:
+    assert motion_resistance(0.0, VEHICLE, SNOW) == 0.0
+    assert motion_resistance(5.0, VEHICLE, SNOW) > 0.0
+    assert motion_resistance(-5.0, VEHICLE, SNOW) == -motion_resistance(5.0, VEHICLE, SNOW)
+    # at speed: Rc + Rr(V) + Rd(V)
+    v = 10.0
+    expected = (439.0 + 11.34 * (222 + 3 * 36.0)) * math.tanh(100.0) \
+        + 0.5 * 1.225 * 0.9 * 5.6 * v * v
+    assert motion_resistance(v, VEHICLE, SNOW) == pytest.approx(expected, rel=2e-3)
