@@ -185,8 +185,8 @@ class SensorParams:
     seed: int = 1
     #: Sprocket encoder resolution (counts per revolution).
     encoder_counts: int = 2048
-    #: Encoder speed estimate: shortest measuring window (s); sets the quantisation noise of
-    #: the speed at high speed (one count in this window).
+    #: Encoder speed estimate: shortest measuring window (s); one count in it is the
+    #: quantisation step of the speed at high speed.
     encoder_min_window: float = 0.01
     #: Encoder speed estimate: the window is made long enough to span this many counts at the
     #: last estimated speed (counts)...

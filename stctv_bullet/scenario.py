@@ -1,0 +1,800 @@
+"""Scenario files: TOML in, a validated, frozen :class:`~stctv_bullet.params.Scenario` out.
+
+A scenario file has up to eight tables, each optional::
+
+    [scenario]   name, description, duration (s), dt (s), control_rate (Hz)
+    [vehicle]    preset = "m113", then any VehicleParams field
+    [terrain]    preset = "frozen_snow" | "snow_literature", then any TerrainParams field
+    [initial]    InitialState fields
+    [driver]     DriverParams fields
+    [controller] ControllerParams fields
+    [sensors]    SensorParams fields
+    [bullet]     BulletParams fields
+
+The keys a table accepts are the fields of its dataclass (read with :func:`dataclasses.fields`),
+so a field added to a dataclass is accepted here without touching this module. Missing keys keep
+the dataclass default (the preset's value for vehicle and terrain).
+
+Bad input is refused with one :class:`ScenarioError` whose message is a single line naming the
+file, the key, what is wrong and what is allowed, e.g.::
+
+    runs/fast.toml: [controller] eta: -5.0 is out of range; allowed: >= 0
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+import types
+import typing
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from stctv_bullet.params import (
+    TERRAIN_PRESETS,
+    VEHICLE_PRESETS,
+    BulletParams,
+    ControllerParams,
+    DriverParams,
+    InitialState,
+    RunParams,
+    Scenario,
+    SensorParams,
+    TerrainParams,
+    VehicleParams,
+)
+
+__all__ = [
+    "SCENARIO_DIR",
+    "ScenarioError",
+    "apply_overrides",
+    "find_scenario",
+    "list_scenarios",
+    "load_scenario",
+    "read_scenario_dict",
+    "scenario_from_dict",
+]
+
+#: The scenarios shipped with the repository.
+SCENARIO_DIR: Path = Path(__file__).resolve().parents[1] / "scenarios"
+
+#: Largest physics step (s): coarser steps integrate the stiff track-slip dynamics poorly.
+MAX_DT = 0.01
+#: Longest run (s): an hour is far beyond any manoeuvre here and catches unit slips (ms vs s).
+MAX_DURATION = 3600.0
+#: Relative tolerance of "the control period is a whole number of physics steps".
+STEP_TOLERANCE = 1e-9
+
+#: Source name of errors raised by :func:`apply_overrides`, which has no file.
+_OVERRIDES_SOURCE = "<overrides>"
+
+#: Keys shown bare in messages; anything else is quoted, so odd keys stay on one line.
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+class ScenarioError(ValueError):
+    """A scenario file or dict that cannot be run, with a one-line message.
+
+    Parameters
+    ----------
+    path : str
+        The file as the user named it (or ``"<dict>"`` and the like for data without a file).
+    problem : str
+        What is wrong and what is allowed.
+    table : str or None
+        Table the problem is in, or None for a problem of the whole file.
+    name : str or None
+        Key inside ``table`` the problem is about, or None for a problem of the whole table.
+
+    Attributes
+    ----------
+    path : str
+        As given.
+    key : str or None
+        Dotted key such as ``"controller.eta"``, the table alone (``"controller"``) for a
+        problem of the whole table, or None for a problem of the whole file.
+    """
+
+    def __init__(
+        self,
+        path: str,
+        problem: str,
+        table: str | None = None,
+        name: str | None = None,
+    ) -> None:
+        self.path = path
+        if table is None:
+            self.key: str | None = None
+            where = ""
+        elif name is None:
+            self.key = table
+            where = f" [{_show_key(table)}]:"
+        else:
+            self.key = f"{table}.{name}"
+            where = f" [{_show_key(table)}] {_show_key(name)}:"
+        # A file name or a TOML parser message could hold a line break; the promise is one line.
+        message = f"{path}:{where} {problem}"
+        super().__init__(" ".join(message.split("\n")))
+
+
+class _Invalid(Exception):
+    """A value is wrong; carries only the problem, the caller adds file and key."""
+
+
+@dataclass(frozen=True)
+class _Rule:
+    """An allowed range or set of one key's (already type-converted) value.
+
+    Parameters
+    ----------
+    test : callable
+        True when the value is allowed.
+    allowed : str
+        What is allowed, for the message; derived from ``choices`` when empty.
+    choices : collection of str
+        For a key that takes one of a few names: the names (for "did you mean").
+    """
+
+    test: Callable[[Any], bool]
+    allowed: str = ""
+    choices: Collection[str] = ()
+
+    def describe(self) -> str:
+        """What is allowed, in words."""
+        return self.allowed or "one of " + ", ".join(repr(c) for c in self.choices)
+
+
+def _greater(bound: float) -> _Rule:
+    return _Rule(lambda v: v > bound, f"> {bound:g}")
+
+
+def _at_least(bound: float) -> _Rule:
+    return _Rule(lambda v: v >= bound, f">= {bound:g}")
+
+
+def _one_of(choices: Collection[str]) -> _Rule:
+    # ``choices`` is kept by reference, so a preset added to a preset dict is accepted too.
+    return _Rule(lambda v: v in choices, choices=choices)
+
+
+def _slip_target_ok(value: float | str) -> bool:
+    if isinstance(value, str):
+        return value == "peak"
+    return -1.0 < value < 1.0
+
+
+_POSITIVE = _greater(0)
+_NON_NEGATIVE = _at_least(0)
+_AT_LEAST_ONE = _at_least(1)
+
+#: The allowed range of each key that has one, as "table.key" -> rule. A key without a rule
+#: only has to be of its field's type (and finite, for numbers). Rules that relate two keys are
+#: in :func:`_check_consistency`.
+_RULES: dict[str, _Rule] = {
+    "scenario.name": _Rule(lambda v: v.strip() != "", "a non-empty string"),
+    "scenario.duration": _Rule(lambda v: 0 < v <= MAX_DURATION, f"> 0 and <= {MAX_DURATION:g} s"),
+    "scenario.dt": _Rule(lambda v: 0 < v <= MAX_DT, f"> 0 and <= {MAX_DT:g} s"),
+    "scenario.control_rate": _POSITIVE,
+    "vehicle.preset": _one_of(VEHICLE_PRESETS),
+    "vehicle.mass": _POSITIVE,
+    "vehicle.r": _POSITIVE,
+    "vehicle.jw": _POSITIVE,
+    "vehicle.track_length": _POSITIVE,
+    "vehicle.track_width": _POSITIVE,
+    "vehicle.tw0": _NON_NEGATIVE,
+    "vehicle.cd": _NON_NEGATIVE,
+    "vehicle.frontal_area": _NON_NEGATIVE,
+    "vehicle.road_wheels_per_side": _AT_LEAST_ONE,
+    "vehicle.road_wheel_radius": _POSITIVE,
+    "vehicle.road_wheel_spacing": _POSITIVE,
+    "vehicle.idler_radius": _POSITIVE,
+    "vehicle.gauge": _POSITIVE,
+    "vehicle.hull_length": _POSITIVE,
+    "vehicle.hull_width": _POSITIVE,
+    "vehicle.hull_height": _POSITIVE,
+    "vehicle.hull_mass": _POSITIVE,
+    "vehicle.arm_length": _POSITIVE,
+    "vehicle.torsion_stiffness": _NON_NEGATIVE,
+    "vehicle.torsion_damping": _NON_NEGATIVE,
+    "vehicle.ground_clearance": _POSITIVE,
+    "vehicle.hull_roof_height": _POSITIVE,
+    # A design angle below the horizontal; +-90 deg would fold the arm onto the vertical.
+    "vehicle.arm_ride_angle_deg": _Rule(lambda v: -90 < v < 90, "> -90 and < 90 deg"),
+    "terrain.preset": _one_of(TERRAIN_PRESETS),
+    "terrain.c": _NON_NEGATIVE,
+    # tan(phi) must stay finite and non-negative.
+    "terrain.phi_deg": _Rule(lambda v: 0 <= v < 90, ">= 0 and < 90 deg"),
+    # Residual stress is a fraction of the peak; Kr = 0 would make Wong's hump infinite.
+    "terrain.kr": _Rule(lambda v: 0 < v <= 1, "> 0 and <= 1"),
+    "terrain.kw": _POSITIVE,
+    "terrain.n": _POSITIVE,
+    "terrain.kc": _NON_NEGATIVE,
+    "terrain.kphi": _NON_NEGATIVE,
+    "terrain.depth": _POSITIVE,
+    # The plants model forward motion only (PHYSICS section 1: a brake never spins a track back).
+    "initial.va": _NON_NEGATIVE,
+    "initial.vt": _NON_NEGATIVE,
+    "controller.slip_target": _Rule(
+        _slip_target_ok, 'a number strictly inside (-1, 1), or the string "peak"'
+    ),
+    "controller.eta": _NON_NEGATIVE,
+    "controller.lam": _NON_NEGATIVE,
+    "controller.phi0": _NON_NEGATIVE,
+    "controller.torque_max": _POSITIVE,
+    "controller.torque_rate_max": _POSITIVE,
+    "controller.estimator": _one_of(("acceleration", "model")),
+    "controller.brake_release_speed": _NON_NEGATIVE,
+    "sensors.seed": _NON_NEGATIVE,
+    "sensors.encoder_counts": _AT_LEAST_ONE,
+    "sensors.encoder_min_counts": _AT_LEAST_ONE,
+    "sensors.encoder_min_window": _POSITIVE,
+    "sensors.encoder_max_window": _POSITIVE,
+    "sensors.radar_noise": _NON_NEGATIVE,
+    "sensors.radar_min_speed": _NON_NEGATIVE,
+    "sensors.accel_noise": _NON_NEGATIVE,
+    "sensors.speed_filter_time": _POSITIVE,
+    "bullet.solver_iterations": _AT_LEAST_ONE,
+    "bullet.gear_error_max": _POSITIVE,
+    "bullet.relaxation_length": _POSITIVE,
+    "bullet.lateral_friction": _NON_NEGATIVE,
+    # Zero skips the settling; the run then starts with the suspension not yet at rest.
+    "bullet.settle_time": _NON_NEGATIVE,
+}
+
+#: Fields whose name ends so are masses, inertias or sizes and must be > 0 even without an
+#: entry in :data:`_RULES`: the vehicle's running-gear split grows field by field, and a new
+#: ``*_mass`` or ``*_inertia`` of zero would give the multibody engine a singular body.
+_POSITIVE_SUFFIXES = ("_mass", "_inertia", "_radius", "_length", "_width", "_height")
+
+
+def _rule_for(table: str, key: str) -> _Rule | None:
+    """The range rule of ``table.key``: its entry in :data:`_RULES`, else by name suffix."""
+    rule = _RULES.get(f"{table}.{key}")
+    if rule is None and key.endswith(_POSITIVE_SUFFIXES):
+        return _POSITIVE
+    return rule
+
+#: Each table, the dataclass its keys are the fields of, and the keys it has besides.
+_TABLES: dict[str, tuple[type, dict[str, type]]] = {
+    # name and description are fields of Scenario itself; the rest goes to RunParams.
+    "scenario": (RunParams, {"name": str, "description": str}),
+    "vehicle": (VehicleParams, {"preset": str}),
+    "terrain": (TerrainParams, {"preset": str}),
+    "initial": (InitialState, {}),
+    "driver": (DriverParams, {}),
+    "controller": (ControllerParams, {}),
+    "sensors": (SensorParams, {}),
+    "bullet": (BulletParams, {}),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------------
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario file and validate it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file. Messages name it as given.
+
+    Returns
+    -------
+    Scenario
+        Frozen; ``source`` is ``str(path)``, ``name`` defaults to the file's stem.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, unreadable or not TOML, or a value is not allowed.
+    """
+    return scenario_from_dict(read_scenario_dict(path), str(path))
+
+
+def read_scenario_dict(path: str | Path) -> dict:
+    """Read a scenario file as TOML, without validating its tables.
+
+    For callers that change the data before validation (the command line's ``--set``):
+    ``scenario_from_dict(apply_overrides(read_scenario_dict(p), ...), str(p))``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file. Messages name it as given.
+
+    Returns
+    -------
+    dict
+        The parsed tables.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, unreadable, not UTF-8 or not TOML.
+    """
+    source = str(path)
+    try:
+        with open(path, "rb") as handle:
+            raw = handle.read()
+    except FileNotFoundError:
+        raise ScenarioError(source, "file not found") from None
+    except IsADirectoryError:
+        raise ScenarioError(source, "cannot read: is a directory, not a scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(source, f"cannot read: {exc.strerror or exc}") from exc
+    except ValueError as exc:  # a path open() refuses, such as one with a NUL byte
+        raise ScenarioError(source, f"cannot read: {exc}") from None
+    try:
+        # TOML files are UTF-8 by definition; decode here to report the bad byte.
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, f"not valid UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, f"not valid TOML: {exc}") from None
+
+
+def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
+    """Validate an already-parsed scenario and build it.
+
+    Parameters
+    ----------
+    data : dict
+        Tables as :func:`tomllib.load` gives them (possibly changed by :func:`apply_overrides`).
+    source : str
+        Named in messages and kept as ``Scenario.source``. A file name also gives the default
+        ``name`` (its stem); a placeholder in angle brackets such as ``"<dict>"`` does not.
+
+    Returns
+    -------
+    Scenario
+        Frozen and validated.
+
+    Raises
+    ------
+    ScenarioError
+        On the first value that is not allowed.
+    """
+    source = str(source)  # a Path is welcome too
+    if not isinstance(data, Mapping):
+        raise ScenarioError(source, f"expected tables of keys, got {_describe(data)}")
+    for table in data:
+        if table not in _TABLES:
+            raise ScenarioError(
+                source,
+                _unknown(table, "table", _TABLES),
+                table if isinstance(table, str) else _describe(table),
+            )
+    values = {table: _table_values(data, table, source) for table in _TABLES}
+
+    defaults = {f.name: f.default for f in dataclasses.fields(Scenario)}
+    vehicle_preset = values["vehicle"].pop("preset", defaults["vehicle_preset"])
+    terrain_preset = values["terrain"].pop("preset", defaults["terrain_preset"])
+    name = values["scenario"].pop("name", _default_name(source, defaults["name"]))
+    description = values["scenario"].pop("description", defaults["description"])
+
+    scenario = Scenario(
+        name=name,
+        description=description,
+        run=dataclasses.replace(RunParams(), **values["scenario"]),
+        vehicle=dataclasses.replace(VEHICLE_PRESETS[vehicle_preset], **values["vehicle"]),
+        terrain=dataclasses.replace(TERRAIN_PRESETS[terrain_preset], **values["terrain"]),
+        initial=dataclasses.replace(InitialState(), **values["initial"]),
+        driver=dataclasses.replace(DriverParams(), **values["driver"]),
+        controller=dataclasses.replace(ControllerParams(), **values["controller"]),
+        sensors=dataclasses.replace(SensorParams(), **values["sensors"]),
+        bullet=dataclasses.replace(BulletParams(), **values["bullet"]),
+        vehicle_preset=vehicle_preset,
+        terrain_preset=terrain_preset,
+        source=source,
+    )
+    _check_consistency(scenario, source)
+    return scenario
+
+
+def find_scenario(name_or_path: str) -> Path:
+    """Resolve a scenario given by path or by name.
+
+    Parameters
+    ----------
+    name_or_path : str
+        An existing file (used as given), or a name such as ``"accel_frozen_snow"`` (with or
+        without ``.toml``), looked up in ``./scenarios/`` of the working directory, then in
+        :data:`SCENARIO_DIR`.
+
+    Returns
+    -------
+    Path
+        The file.
+
+    Raises
+    ------
+    ScenarioError
+        Nothing of that name; the message lists the available names.
+    """
+    given = Path(name_or_path)
+    if given.is_file():
+        return given
+    stem = str(name_or_path).removesuffix(".toml")
+    folders = _scenario_folders()
+    for folder in folders:
+        candidate = folder / f"{stem}.toml"
+        if candidate.is_file():
+            return candidate
+    names = sorted({p.stem for folder in folders for p in folder.glob("*.toml")})
+    looked = " or ".join(str(folder) for folder in folders)
+    problem = f"no such file, and no {stem}.toml in {looked}"
+    close = difflib.get_close_matches(stem, names, n=1)
+    if close:
+        problem += f" (did you mean {close[0]!r}?)"
+    problem += "; available: " + (", ".join(names) if names else "none")
+    raise ScenarioError(name_or_path, problem)
+
+
+def list_scenarios() -> list[tuple[str, str]]:
+    """Name and description of every scenario shipped in :data:`SCENARIO_DIR`.
+
+    Returns
+    -------
+    list of (str, str)
+        ``(file stem, [scenario] description)``, sorted by name. A file that is not valid
+        TOML is listed with a description saying so, rather than hiding the others.
+    """
+    listing = []
+    for path in sorted(SCENARIO_DIR.glob("*.toml")):
+        try:
+            with open(path, "rb") as handle:
+                table = tomllib.load(handle).get("scenario", {})
+            description = table.get("description", "") if isinstance(table, dict) else ""
+        except (OSError, ValueError) as exc:  # TOMLDecodeError and UnicodeDecodeError
+            description = f"(unreadable: {exc})"
+        listing.append((path.stem, str(description)))
+    return listing
+
+
+def apply_overrides(data: dict, overrides: dict[str, object]) -> dict:
+    """Set dotted keys in a copy of a parsed scenario.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed scenario; not modified.
+    overrides : dict of str to object
+        ``{"controller.eta": 8000.0, ...}``: exactly ``table.key``. A missing table is
+        created. The values are not checked here: :func:`scenario_from_dict` does that.
+
+    Returns
+    -------
+    dict
+        A deep copy of ``data`` with the overrides set.
+
+    Raises
+    ------
+    ScenarioError
+        A key that is not ``table.key``, or a table that is not a table.
+    """
+    result = copy.deepcopy(data)
+    for dotted, value in overrides.items():
+        parts = dotted.split(".") if isinstance(dotted, str) else []
+        if len(parts) != 2 or not all(parts):
+            raise ScenarioError(
+                _OVERRIDES_SOURCE,
+                f"{_describe(dotted)}: an override key must be 'table.key', e.g. 'controller.eta'",
+            )
+        table, key = parts
+        node = result.setdefault(table, {})
+        if not isinstance(node, dict):
+            raise ScenarioError(
+                _OVERRIDES_SOURCE, f"cannot set {key!r}: it is {_describe(node)}", table
+            )
+        node[key] = copy.deepcopy(value)
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# Keys and types
+# --------------------------------------------------------------------------------------------
+
+
+def _table_keys(table: str) -> dict[str, Any]:
+    """Allowed keys of a table and the type of each."""
+    cls, extra = _TABLES[table]
+    # The params module uses postponed annotations: resolve the strings to types.
+    hints = typing.get_type_hints(cls)
+    keys = dict(extra)
+    keys.update({f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init})
+    return keys
+
+
+def _table_values(data: Mapping, table: str, source: str) -> dict[str, object]:
+    """Type-converted, range-checked values of one table (empty when the table is absent)."""
+    raw = data.get(table, {})
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(source, f"expected a table, got {_describe(raw)}", table)
+    keys = _table_keys(table)
+    values: dict[str, object] = {}
+    for key, value in raw.items():
+        if key not in keys:
+            shown = key if isinstance(key, str) else _describe(key)
+            raise ScenarioError(source, _unknown(key, "key", keys), table, shown)
+        try:
+            values[key] = _checked(value, keys[key], _rule_for(table, key))
+        except _Invalid as exc:
+            raise ScenarioError(source, str(exc), table, key) from None
+    return values
+
+
+def _checked(value: object, hint: Any, rule: _Rule | None) -> object:
+    """Convert ``value`` to the field type ``hint`` and apply its rule."""
+    converted = _convert(value, hint)
+    if rule is not None and not rule.test(converted):
+        verb = "is not allowed" if isinstance(converted, str) else "is out of range"
+        problem = f"{_describe(value)} {verb}"
+        if rule.choices and isinstance(converted, str):
+            close = difflib.get_close_matches(converted, list(rule.choices), n=1)
+            if close:
+                problem += f" (did you mean {close[0]!r}?)"
+        raise _Invalid(f"{problem}; allowed: {rule.describe()}")
+    return converted
+
+
+#: How each supported field type is named in messages.
+_KIND: dict[type, str] = {
+    bool: "true or false",
+    int: "a whole number",
+    float: "a number",
+    str: "a string",
+}
+
+
+def _convert(value: object, hint: Any) -> object:
+    """The value as the field type ``hint``; :class:`_Invalid` when it is not of that type."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        members = typing.get_args(hint)
+        # Pick the member by the kind of the value, so that e.g. nan for ``float | str``
+        # reports "not finite" rather than a vague "wrong type".
+        for member in members:
+            if _accepts(member, value):
+                return _convert(value, member)
+        kinds = " or ".join(_kind(m) for m in members)
+        raise _Invalid(f"expected {kinds}, got {_describe(value)}")
+    if typing.get_origin(hint) is tuple:
+        return _convert_tuple(value, hint)
+    if hint not in _KIND:
+        # A dataclass field of a type scenario files cannot express: a programming error.
+        raise TypeError(f"scenario files cannot set a field of type {hint!r}")
+    if not _accepts(hint, value):
+        raise _Invalid(f"expected {_kind(hint)}, got {_describe(value)}")
+    if hint is bool or hint is str:
+        return value
+    if isinstance(value, float) and not math.isfinite(value):
+        raise _Invalid(f"{_describe(value)} is not allowed; allowed: a finite number")
+    if hint is int:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise _Invalid(
+                    f"expected a whole number, got {_describe(value)} "
+                    "(an integral float like 4.0 is accepted)"
+                )
+            return int(value)
+        return value
+    try:
+        return float(value)  # an int for a float field
+    except OverflowError:
+        raise _Invalid(f"{_describe(value)} is too large; allowed: a finite number") from None
+
+
+def _accepts(hint: Any, value: object) -> bool:
+    """Whether ``value`` is of a kind the type ``hint`` takes (before range checks)."""
+    if isinstance(value, bool):
+        # bool is a subclass of int; only a bool field takes true/false.
+        return hint is bool
+    if hint is int or hint is float:
+        return isinstance(value, (int, float))
+    if typing.get_origin(hint) is tuple:
+        return isinstance(value, (list, tuple))
+    return hint in (str, bool) and isinstance(value, hint)
+
+
+def _convert_tuple(value: object, hint: Any) -> tuple:
+    """A TOML array as a ``tuple[X, Y, ...]`` or ``tuple[X, ...]`` field, item by item."""
+    if not isinstance(value, (list, tuple)):
+        raise _Invalid(f"expected {_kind(hint)}, got {_describe(value)}")
+    args = typing.get_args(hint)
+    if len(args) == 2 and args[1] is Ellipsis:
+        item_hints = [args[0]] * len(value)
+    elif len(value) != len(args):
+        raise _Invalid(f"expected {_kind(hint)}, got {_describe(value)}")
+    else:
+        item_hints = list(args)
+    items = []
+    for number, (item, item_hint) in enumerate(zip(value, item_hints), start=1):
+        try:
+            items.append(_convert(item, item_hint))
+        except _Invalid as exc:
+            raise _Invalid(f"item {number} of the array: {exc}") from None
+    return tuple(items)
+
+
+def _kind(hint: Any) -> str:
+    """How a field type is named in messages ("a number", "an array of 3 numbers", ...)."""
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"an array of {_plural(args[0])}"
+        if len(set(args)) == 1:
+            return f"an array of {len(args)} {_plural(args[0])}"
+        return "an array of " + ", ".join(_kind(a) for a in args)
+    return _KIND[hint]
+
+
+def _plural(hint: Any) -> str:
+    return {bool: "booleans", int: "whole numbers", float: "numbers", str: "strings"}.get(
+        hint, f"values of type {hint!r}"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Rules between keys
+# --------------------------------------------------------------------------------------------
+
+
+def _check_consistency(scenario: Scenario, source: str) -> None:
+    """Checks that involve more than one key; each raises on the first failure."""
+    _check_time_base(scenario.run, source)
+
+    terrain, vehicle = scenario.terrain, scenario.vehicle
+    # Bekker's k = kc/b + kphi divides the pressure in the sinkage (PHYSICS section 3).
+    if not terrain.kc / vehicle.track_width + terrain.kphi > 0:
+        raise ScenarioError(
+            source,
+            f"kc = {terrain.kc:g} and kphi = {terrain.kphi:g} give kc/b + kphi = 0 "
+            "(b = vehicle.track_width); allowed: kc/b + kphi > 0",
+            "terrain",
+            "kphi",
+        )
+
+    sensors = scenario.sensors
+    # The encoder's window grows from the shortest to the longest; reversed, it is undefined.
+    if not sensors.encoder_min_window <= sensors.encoder_max_window:
+        raise ScenarioError(
+            source,
+            f"{sensors.encoder_min_window:g} s is longer than encoder_max_window = "
+            f"{sensors.encoder_max_window:g} s; allowed: encoder_min_window <= encoder_max_window",
+            "sensors",
+            "encoder_min_window",
+        )
+
+    controller = scenario.controller
+    torque = scenario.initial.torque
+    if abs(torque) > controller.torque_max:
+        raise ScenarioError(
+            source,
+            f"|{torque:g}| N m exceeds controller.torque_max = {controller.torque_max:g} N m; "
+            "allowed: |torque| <= torque_max",
+            "initial",
+            "torque",
+        )
+
+    # Unified slip is positive when driving and negative when braking (PHYSICS section 1),
+    # so a target of the other sign can never be reached.
+    target, demand = controller.slip_target, scenario.driver.torque
+    if not isinstance(target, str):
+        if demand > 0 and not target > 0:
+            raise ScenarioError(
+                source,
+                f"{target:g} contradicts the driving demand driver.torque = {demand:g} > 0; "
+                "allowed: slip_target > 0 when driving (or \"peak\")",
+                "controller",
+                "slip_target",
+            )
+        if demand < 0 and not target < 0:
+            raise ScenarioError(
+                source,
+                f"{target:g} contradicts the braking demand driver.torque = {demand:g} < 0; "
+                "allowed: slip_target < 0 when braking (or \"peak\")",
+                "controller",
+                "slip_target",
+            )
+
+
+def _check_time_base(run: RunParams, source: str) -> None:
+    """The run lasts at least one step and its control period is a whole number of steps."""
+    if run.duration < run.dt:
+        raise ScenarioError(
+            source,
+            f"{run.duration:g} s is shorter than one physics step dt = {run.dt:g} s; "
+            "allowed: duration >= dt",
+            "scenario",
+            "duration",
+        )
+    period = 1.0 / run.control_rate  # inf for a subnormal rate; the test below catches it
+    if not period <= run.duration:
+        raise ScenarioError(
+            source,
+            f"{run.control_rate:g} Hz gives a control period of {period:g} s, longer than the "
+            f"duration {run.duration:g} s; allowed: control_rate >= 1/duration",
+            "scenario",
+            "control_rate",
+        )
+    steps = period / run.dt  # inf when dt is subnormal: refused below, not an exception
+    whole = round(steps) if math.isfinite(steps) else 0
+    if whole < 1 or abs(steps - whole) > STEP_TOLERANCE * whole:
+        raise ScenarioError(
+            source,
+            f"{run.control_rate:g} Hz gives a control period 1/control_rate of {steps:.6g} "
+            f"physics steps of dt = {run.dt:g} s; allowed: a whole number of steps, at least "
+            f"one{_nearby_rates(steps, run.dt)}",
+            "scenario",
+            "control_rate",
+        )
+
+
+def _nearby_rates(steps: float, dt: float) -> str:
+    """The control rates next to a bad one that give a whole number of steps, for the message."""
+    if not math.isfinite(steps):
+        return ""
+    counts = sorted({max(1, math.floor(steps)), max(1, math.ceil(steps))})
+    return ", e.g. " + " or ".join(f"{1.0 / (n * dt):g} Hz" for n in counts)
+
+
+# --------------------------------------------------------------------------------------------
+# Message helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _unknown(key: object, what: str, allowed: Collection[str]) -> str:
+    """'unknown key (did you mean ...?); allowed keys: ...' for a key or table not allowed."""
+    if not isinstance(key, str):
+        return f"{what} {_describe(key)} is not a string; allowed: " + ", ".join(allowed)
+    problem = f"unknown {what}"
+    close = difflib.get_close_matches(key, list(allowed), n=1)
+    if close:
+        problem += f" (did you mean {close[0]!r}?)"
+    return f"{problem}; allowed {what}s: " + ", ".join(allowed)
+
+
+def _describe(value: object) -> str:
+    """A value as a message shows it, with its TOML kind when the kind is the problem."""
+    if isinstance(value, bool):
+        return f"the boolean {str(value).lower()}"
+    if isinstance(value, str):
+        shown = value if len(value) <= 40 else value[:37] + "..."
+        return f"the string {shown!r}"
+    if isinstance(value, float):
+        return repr(value)  # nan, inf and -inf, as TOML spells them
+    if isinstance(value, int):
+        # str() of a huge int is slow and, past 4300 digits, refused by Python itself.
+        return str(value) if abs(value) < 10**30 else f"an integer of {value.bit_length()} bits"
+    if isinstance(value, Mapping):
+        return "a table"
+    if isinstance(value, (list, tuple)):
+        return f"an array of {len(value)} item{'' if len(value) == 1 else 's'}"
+    return f"a value of type {type(value).__name__}"
+
+
+def _show_key(key: str) -> str:
+    return key if _BARE_KEY.fullmatch(key) else repr(key)
+
+
+def _default_name(source: str, fallback: str) -> str:
+    """The file stem of ``source``, or ``fallback`` for a placeholder like ``"<dict>"``."""
+    if source.startswith("<") and source.endswith(">"):
+        return fallback
+    return Path(source).stem or fallback
+
+
+def _scenario_folders() -> list[Path]:
+    """Where names are looked up: ./scenarios first, then the shipped folder (once)."""
+    folders = [Path.cwd() / "scenarios"]
+    if folders[0].resolve() != SCENARIO_DIR:
+        folders.append(SCENARIO_DIR)
+    return folders

@@ -1,0 +1,121 @@
+"""The command line: outputs, units, errors, determinism across processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from stctv_bullet.cli import main
+from stctv_bullet.results import COLUMN_UNITS, read_csv
+
+REQUIRED_COLUMNS = ["t", "va", "vt", "omega", "slip", "va_meas", "vt_meas", "slip_meas", "s",
+                    "phi", "torque_cmd", "torque", "traction", "traction_est", "resistance"]
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    return subprocess.run([sys.executable, "-m", "stctv_bullet", *args], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=300)
+
+
+def test_run_writes_trajectory_summary_and_plot(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "accel"
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--out", str(out),
+                 "--set", "scenario.duration=1.0"]) == 0
+    printed = capsys.readouterr().out
+    assert "final speed" in printed and "settling time" in printed
+    cols = read_csv(out / "trajectory.csv")
+    for name in REQUIRED_COLUMNS:
+        assert name in cols
+    assert len(cols["t"]) == 1001 and cols["t"][-1] == pytest.approx(1.0)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["engine"] == "analytic" and summary["scenario"] == "accel_frozen_snow"
+    assert summary["version"] and summary["status"] == "completed"
+    assert summary["interrupted"] is False
+    for key in ("final_speed", "distance", "max_slip", "settling_time"):
+        assert key in summary["metrics"] and key in summary["metric_units"]
+    assert summary["columns"]["torque"]["unit"] == "N m"
+    assert {k: v["unit"] for k, v in summary["columns"].items()} == COLUMN_UNITS
+    assert summary["metrics"]["final_speed"] == pytest.approx(cols["va"][-1])
+    png = (out / "plot.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert not list(out.glob(".*tmp"))  # no temporary files left behind
+
+
+def test_braking_summary_has_stopping_point(tmp_path: Path) -> None:
+    out = tmp_path / "brake"
+    assert main(["run", "brake_frozen_snow_no_tc", "--engine", "analytic", "--out", str(out),
+                 "--set", "sensors.ideal=true"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "stopped"
+    assert summary["metrics"]["stop_distance"] == pytest.approx(37.0, rel=0.01)
+    assert summary["metric_units"]["stop_time"] == "s"
+
+
+def test_terrain_curve(tmp_path: Path) -> None:
+    assert main(["terrain", "frozen_snow", "--out", str(tmp_path)]) == 0
+    data = np.loadtxt(tmp_path / "terrain.csv", delimiter=",", skiprows=1)
+    slip, ratio = data[:, 0], data[:, 1]
+    assert slip[np.argmax(ratio)] == pytest.approx(0.2, abs=0.005)
+    assert ratio.max() == pytest.approx(0.318, abs=1e-3)
+    np.testing.assert_allclose(ratio, -ratio[::-1], atol=1e-15)
+    assert (tmp_path / "terrain.png").stat().st_size > 10_000
+
+
+def test_list(capsys) -> None:
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("accel_frozen_snow", "brake_frozen_snow_no_tc", "snow_literature", "m113"):
+        assert name in out
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", "no_such_scenario"], ["no_such_scenario"]),
+        (["run", "accel_frozen_snow", "--set", "controller.etta=3"], ["etta", "eta"]),
+        (["run", "accel_frozen_snow", "--set", "scenario.dt=0.0007"], ["dt"]),
+        (["run", "accel_frozen_snow", "--set", "controller.slip_target=-0.2"], ["slip_target"]),
+        (["run", "accel_frozen_snow", "--set", "nonsense"], ["table.key=value"]),
+        (["terrain", "mud"], ["mud", "frozen_snow"]),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args: list[str], words: list[str], tmp_path: Path,
+                                          capsys) -> None:
+    out = tmp_path / "never"
+    assert main([*args, "--out", str(out)] if args[0] == "run" else args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("error:")
+    for word in words:
+        assert word in err
+    assert not out.exists()  # nothing written
+
+
+def test_unwritable_output_folder_fails_before_running(tmp_path: Path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic",
+                 "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write" in err and "Traceback" not in err
+
+
+def test_same_input_same_bytes_in_separate_processes(tmp_path: Path) -> None:
+    scenario = str(ROOT / "scenarios" / "accel_frozen_snow.toml")
+    outputs = []
+    for k in range(2):
+        cwd = tmp_path / f"cwd{k}"
+        cwd.mkdir()
+        proc = run_cli("run", scenario, "--engine", "analytic", "--out", "res",
+                       "--set", "scenario.duration=1.0", cwd=cwd)
+        assert proc.returncode == 0, proc.stderr
+        outputs.append({name: (cwd / "res" / name).read_bytes()
+                        for name in ("trajectory.csv", "summary.json", "plot.png")})
+    assert outputs[0] == outputs[1]

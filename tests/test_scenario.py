@@ -1,0 +1,629 @@
+"""Scenario files: the shipped ones load, and every kind of bad input gives one clear line."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import tomllib
+import typing
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from stctv_bullet import params
+from stctv_bullet.params import Scenario
+from stctv_bullet.scenario import (
+    SCENARIO_DIR,
+    ScenarioError,
+    apply_overrides,
+    find_scenario,
+    list_scenarios,
+    load_scenario,
+    read_scenario_dict,
+    scenario_from_dict,
+)
+
+SHIPPED = [
+    "accel_frozen_snow",
+    "accel_frozen_snow_no_tc",
+    "brake_frozen_snow",
+    "brake_frozen_snow_no_tc",
+]
+
+#: Each table and the dataclass its keys come from (the test's own copy of the file layout).
+TABLE_CLASSES = {
+    "scenario": params.RunParams,
+    "vehicle": params.VehicleParams,
+    "terrain": params.TerrainParams,
+    "initial": params.InitialState,
+    "driver": params.DriverParams,
+    "controller": params.ControllerParams,
+    "sensors": params.SensorParams,
+    "bullet": params.BulletParams,
+}
+EXTRA_KEYS = {"scenario": ["name", "description"], "vehicle": ["preset"], "terrain": ["preset"]}
+
+
+def table_keys(table: str) -> list[str]:
+    return EXTRA_KEYS.get(table, []) + [f.name for f in dataclasses.fields(TABLE_CLASSES[table])]
+
+
+def parsed(name: str) -> dict:
+    with open(SCENARIO_DIR / f"{name}.toml", "rb") as handle:
+        return tomllib.load(handle)
+
+
+def write(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# Shipped scenarios and presets
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenario_loads(name):
+    path = SCENARIO_DIR / f"{name}.toml"
+    scenario = load_scenario(path)
+    assert isinstance(scenario, Scenario)
+    assert scenario.name == name
+    assert scenario.source == str(path)
+    assert scenario.vehicle_preset == "m113"
+    assert scenario.terrain_preset == "frozen_snow"
+    assert scenario.vehicle == params.VEHICLE_PRESETS["m113"]
+    assert scenario.terrain == params.TERRAIN_PRESETS["frozen_snow"]
+    assert scenario.description == parsed(name)["scenario"]["description"]
+    assert scenario.run.steps_per_tick == 1
+    assert scenario.sensors.ideal is False and scenario.sensors.seed == 1
+
+
+def test_accel_values():
+    s = load_scenario(SCENARIO_DIR / "accel_frozen_snow.toml")
+    assert (s.run.duration, s.run.dt, s.run.control_rate) == (5.0, 0.001, 1000.0)
+    assert (s.initial.va, s.initial.vt, s.initial.torque) == (0.0, 0.0, 5800.0)
+    assert s.driver.torque == 10_000.0
+    c = s.controller
+    assert c.enabled is True and c.slip_target == 0.2 and c.eta == 16_000.0 and c.lam == 8.0
+    assert c.estimator == "acceleration"
+    assert not s.braking
+
+
+def test_no_tc_values():
+    s = load_scenario(SCENARIO_DIR / "accel_frozen_snow_no_tc.toml")
+    assert s.controller.enabled is False
+    assert s.driver.torque == 5800.0
+    assert s.initial.torque == 5800.0
+
+
+def test_brake_values():
+    s = load_scenario(SCENARIO_DIR / "brake_frozen_snow.toml")
+    assert s.run.duration == 8.0
+    assert s.initial.va == 15.0 and s.initial.vt == 15.0
+    assert s.driver.torque == -10_000.0 and s.braking
+    assert s.controller.slip_target == -0.2
+
+
+def test_empty_file_gives_defaults_and_stem_name(tmp_path):
+    s = load_scenario(write(tmp_path, "# nothing\n", "my_run.toml"))
+    assert s.name == "my_run"
+    assert s.run == params.RunParams()
+    assert s.controller == params.ControllerParams()
+    assert s.vehicle_preset == "m113" and s.terrain_preset == "frozen_snow"
+
+
+def test_terrain_preset_snow_literature(tmp_path):
+    s = load_scenario(write(tmp_path, '[terrain]\npreset = "snow_literature"\n'))
+    assert s.terrain_preset == "snow_literature"
+    assert s.terrain.kw == 0.022
+    assert s.terrain.c == params.TerrainParams().c
+
+
+def test_vehicle_override_keeps_other_preset_values(tmp_path):
+    s = load_scenario(write(tmp_path, '[vehicle]\npreset = "m113"\nmass = 12000\n'))
+    assert s.vehicle.mass == 12_000.0 and isinstance(s.vehicle.mass, float)
+    preset = params.VEHICLE_PRESETS["m113"]
+    assert s.vehicle == dataclasses.replace(preset, mass=12_000.0)
+
+
+def test_terrain_override_on_preset():
+    s = scenario_from_dict({"terrain": {"preset": "snow_literature", "c": 900}})
+    assert s.terrain == dataclasses.replace(params.TERRAIN_PRESETS["snow_literature"], c=900.0)
+
+
+def test_every_dataclass_field_is_accepted():
+    # The allowed keys come from the dataclasses: setting each field to its default must pass.
+    data = {
+        table: {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+        for table, cls in TABLE_CLASSES.items()
+    }
+    assert scenario_from_dict(data).controller == params.ControllerParams()
+
+
+def test_range_rules_name_existing_fields():
+    # A renamed field must not silently lose its range check.
+    from stctv_bullet.scenario import _RULES
+
+    for dotted in _RULES:
+        table, key = dotted.split(".")
+        assert key in table_keys(table), dotted
+
+
+def test_sizes_without_a_rule_entry_must_be_positive():
+    # Running-gear masses and inertias are checked by their name even without a _RULES entry.
+    from stctv_bullet.scenario import _RULES
+
+    unlisted = [
+        f.name
+        for f in dataclasses.fields(params.VehicleParams)
+        if f.name.endswith(("_mass", "_inertia")) and f"vehicle.{f.name}" not in _RULES
+    ]
+    for name in unlisted:
+        with pytest.raises(ScenarioError, match=r"> 0"):
+            scenario_from_dict({"vehicle": {name: 0.0}})
+
+
+def test_position_array_becomes_a_tuple_of_floats(tmp_path):
+    s = load_scenario(write(tmp_path, "[bullet]\nspeed_sensor_position = [2, 0, 0.5]\n"))
+    assert s.bullet.speed_sensor_position == (2.0, 0.0, 0.5)
+    assert all(type(v) is float for v in s.bullet.speed_sensor_position)
+
+
+def test_integral_float_accepted_for_int_field():
+    s = scenario_from_dict({"sensors": {"seed": 4.0}, "bullet": {"solver_iterations": 20}})
+    assert s.sensors.seed == 4 and type(s.sensors.seed) is int
+    assert s.bullet.solver_iterations == 20
+
+
+def test_slip_target_peak_and_driver_zero():
+    s = scenario_from_dict({"controller": {"slip_target": "peak"}})
+    assert s.controller.slip_target == "peak"
+    s = scenario_from_dict({"driver": {"torque": 0}, "controller": {"slip_target": -0.1}})
+    assert s.controller.slip_target == -0.1
+
+
+def test_scenario_is_frozen():
+    s = load_scenario(SCENARIO_DIR / "accel_frozen_snow.toml")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.controller.eta = 1.0  # type: ignore[misc]
+
+
+def test_control_rate_as_a_multiple_of_dt():
+    s = scenario_from_dict({"scenario": {"dt": 0.0005, "control_rate": 500}})
+    assert s.run.steps_per_tick == 4
+
+
+# --------------------------------------------------------------------------------------------
+# Errors: one per kind, each a single line naming the file, the key and what is allowed
+# --------------------------------------------------------------------------------------------
+
+# (id, TOML text, dotted key, words the message must contain)
+ERROR_CASES = [
+    # unknown table / key
+    ("unknown-table", "[contoller]\neta = 1\n",
+     "contoller", ["unknown table", "did you mean 'controller'", "allowed tables"]),
+    ("unknown-key", "[controller]\netta = 1\n",
+     "controller.etta", ["unknown key", "did you mean 'eta'", "allowed keys"]),
+    ("unknown-key-far", "[vehicle]\nzzz = 1\n",
+     "vehicle.zzz", ["unknown key", "allowed keys", "mass"]),
+    ("not-a-table", "controller = 5\n", "controller", ["expected a table"]),
+    # types
+    ("string-for-number", "[controller]\neta = \"fast\"\n",
+     "controller.eta", ["expected a number", "'fast'"]),
+    ("bool-for-number", "[vehicle]\nmass = true\n",
+     "vehicle.mass", ["expected a number", "boolean"]),
+    ("number-for-bool", "[controller]\nenabled = 1\n",
+     "controller.enabled", ["expected true or false"]),
+    ("number-for-string", "[controller]\nestimator = 3\n",
+     "controller.estimator", ["expected a string"]),
+    ("number-for-name", "[scenario]\nname = 3\n", "scenario.name", ["expected a string"]),
+    ("array-for-number", "[driver]\ntorque = [1, 2]\n",
+     "driver.torque", ["expected a number", "array"]),
+    ("table-for-number", "[initial]\nva = {x = 1}\n", "initial.va", ["expected a number", "table"]),
+    ("fraction-for-int", "[sensors]\nseed = 1.5\n",
+     "sensors.seed", ["whole number", "4.0 is accepted"]),
+    ("bool-for-int", "[sensors]\nencoder_counts = true\n",
+     "sensors.encoder_counts", ["whole number"]),
+    ("bool-for-slip", "[controller]\nslip_target = false\n",
+     "controller.slip_target", ["a number or a string"]),
+    # non-finite
+    ("nan", "[controller]\neta = nan\n", "controller.eta", ["nan", "finite"]),
+    ("inf", "[vehicle]\nmass = inf\n", "vehicle.mass", ["inf", "finite"]),
+    ("minus-inf", "[terrain]\nc = -inf\n", "terrain.c", ["-inf", "finite"]),
+    ("nan-slip", "[controller]\nslip_target = nan\n", "controller.slip_target", ["finite"]),
+    ("nan-int", "[sensors]\nseed = nan\n", "sensors.seed", ["finite"]),
+    # ranges: scenario
+    ("dt-zero", "[scenario]\ndt = 0.0\n", "scenario.dt", ["> 0", "<= 0.01"]),
+    ("dt-large", "[scenario]\ndt = 0.02\ncontrol_rate = 50\n", "scenario.dt", ["<= 0.01"]),
+    ("duration-zero", "[scenario]\nduration = 0\n", "scenario.duration", ["> 0"]),
+    ("duration-huge", "[scenario]\nduration = 4000\n", "scenario.duration", ["<= 3600"]),
+    ("duration-below-dt", "[scenario]\nduration = 0.0001\n",
+     "scenario.duration", ["duration >= dt"]),
+    ("rate-zero", "[scenario]\ncontrol_rate = 0\n", "scenario.control_rate", ["> 0"]),
+    ("rate-not-whole", "[scenario]\ncontrol_rate = 300\n",
+     "scenario.control_rate", ["whole number of steps", "333.333 Hz or 250 Hz"]),
+    ("rate-below-step", "[scenario]\ncontrol_rate = 2000\n",
+     "scenario.control_rate", ["at least one", "1000 Hz"]),
+    ("rate-period-long", "[scenario]\nduration = 0.5\ncontrol_rate = 1\n",
+     "scenario.control_rate", ["1/duration"]),
+    ("empty-name", "[scenario]\nname = \" \"\n", "scenario.name", ["non-empty"]),
+    # ranges: vehicle
+    ("mass", "[vehicle]\nmass = 0\n", "vehicle.mass", ["out of range", "> 0"]),
+    ("r", "[vehicle]\nr = -0.2\n", "vehicle.r", ["> 0"]),
+    ("jw", "[vehicle]\njw = 0\n", "vehicle.jw", ["> 0"]),
+    ("track-width", "[vehicle]\ntrack_width = 0\n", "vehicle.track_width", ["> 0"]),
+    ("tw0", "[vehicle]\ntw0 = -1\n", "vehicle.tw0", [">= 0"]),
+    ("cd", "[vehicle]\ncd = -0.1\n", "vehicle.cd", [">= 0"]),
+    ("road-wheels", "[vehicle]\nroad_wheels_per_side = 0\n",
+     "vehicle.road_wheels_per_side", [">= 1"]),
+    ("idler-radius", "[vehicle]\nidler_radius = 0\n", "vehicle.idler_radius", ["> 0"]),
+    ("hull-mass", "[vehicle]\nhull_mass = -5\n", "vehicle.hull_mass", ["> 0"]),
+    ("arm-angle", "[vehicle]\narm_ride_angle_deg = 90\n", "vehicle.arm_ride_angle_deg", ["< 90"]),
+    ("torsion-damping", "[vehicle]\ntorsion_damping = -1\n", "vehicle.torsion_damping", [">= 0"]),
+    # ranges: terrain
+    ("c", "[terrain]\nc = -1\n", "terrain.c", [">= 0"]),
+    ("phi-90", "[terrain]\nphi_deg = 90\n", "terrain.phi_deg", ["< 90"]),
+    ("phi-negative", "[terrain]\nphi_deg = -1\n", "terrain.phi_deg", [">= 0"]),
+    ("kr-zero", "[terrain]\nkr = 0\n", "terrain.kr", ["> 0 and <= 1"]),
+    ("kr-above-one", "[terrain]\nkr = 1.5\n", "terrain.kr", ["<= 1"]),
+    ("kw", "[terrain]\nkw = 0\n", "terrain.kw", ["> 0"]),
+    ("n", "[terrain]\nn = 0\n", "terrain.n", ["> 0"]),
+    ("kc", "[terrain]\nkc = -1\n", "terrain.kc", [">= 0"]),
+    ("kphi", "[terrain]\nkphi = -1\n", "terrain.kphi", [">= 0"]),
+    ("bekker-k", "[terrain]\nkc = 0\nkphi = 0\n", "terrain.kphi", ["kc/b + kphi > 0"]),
+    ("depth", "[terrain]\ndepth = 0\n", "terrain.depth", ["> 0"]),
+    # ranges: initial
+    ("va", "[initial]\nva = -1\n", "initial.va", [">= 0"]),
+    ("vt", "[initial]\nvt = -0.5\n", "initial.vt", [">= 0"]),
+    ("torque-max", "[initial]\ntorque = -12000\n", "initial.torque", ["torque_max"]),
+    # ranges: controller
+    ("slip-one", "[controller]\nslip_target = 1.0\n",
+     "controller.slip_target", ["(-1, 1)", "\"peak\""]),
+    ("slip-minus-one", "[driver]\ntorque = -1\n[controller]\nslip_target = -1\n",
+     "controller.slip_target", ["(-1, 1)"]),
+    ("slip-word", "[controller]\nslip_target = \"max\"\n", "controller.slip_target", ["\"peak\""]),
+    ("eta", "[controller]\neta = -1\n", "controller.eta", [">= 0"]),
+    ("lam", "[controller]\nlam = -8\n", "controller.lam", [">= 0"]),
+    ("phi0", "[controller]\nphi0 = -0.1\n", "controller.phi0", [">= 0"]),
+    ("torque-max-zero", "[controller]\ntorque_max = 0\n", "controller.torque_max", ["> 0"]),
+    ("torque-rate", "[controller]\ntorque_rate_max = 0\n", "controller.torque_rate_max", ["> 0"]),
+    ("estimator", "[controller]\nestimator = \"modle\"\n",
+     "controller.estimator", ["did you mean 'model'", "'acceleration'"]),
+    # ranges: sensors
+    ("encoder-counts", "[sensors]\nencoder_counts = 0\n", "sensors.encoder_counts", [">= 1"]),
+    ("encoder-min-counts", "[sensors]\nencoder_min_counts = 0\n",
+     "sensors.encoder_min_counts", [">= 1"]),
+    ("encoder-window", "[sensors]\nencoder_max_window = 0\n",
+     "sensors.encoder_max_window", ["> 0"]),
+    ("radar-noise", "[sensors]\nradar_noise = -0.1\n", "sensors.radar_noise", [">= 0"]),
+    ("radar-min-speed", "[sensors]\nradar_min_speed = -1\n", "sensors.radar_min_speed", [">= 0"]),
+    ("accel-noise", "[sensors]\naccel_noise = -1\n", "sensors.accel_noise", [">= 0"]),
+    ("seed", "[sensors]\nseed = -1\n", "sensors.seed", [">= 0"]),
+    ("encoder-min-window", "[sensors]\nencoder_min_window = 0\n",
+     "sensors.encoder_min_window", ["> 0"]),
+    ("encoder-windows", "[sensors]\nencoder_min_window = 0.2\nencoder_max_window = 0.1\n",
+     "sensors.encoder_min_window", ["encoder_min_window <= encoder_max_window"]),
+    ("speed-filter", "[sensors]\nspeed_filter_time = 0\n", "sensors.speed_filter_time", ["> 0"]),
+    # ranges: bullet
+    ("solver-iterations", "[bullet]\nsolver_iterations = 0\n",
+     "bullet.solver_iterations", [">= 1"]),
+    ("gear-error", "[bullet]\ngear_error_max = 0\n", "bullet.gear_error_max", ["> 0"]),
+    ("relaxation", "[bullet]\nrelaxation_length = -1\n", "bullet.relaxation_length", ["> 0"]),
+    ("lateral-friction", "[bullet]\nlateral_friction = -0.1\n",
+     "bullet.lateral_friction", [">= 0"]),
+    ("settle-time", "[bullet]\nsettle_time = -1\n", "bullet.settle_time", [">= 0"]),
+    ("position-length", "[bullet]\nspeed_sensor_position = [1, 2]\n",
+     "bullet.speed_sensor_position", ["expected an array of 3 numbers", "array of 2 items"]),
+    ("position-item", "[bullet]\naccelerometer_position = [0, \"a\", 0]\n",
+     "bullet.accelerometer_position", ["item 2", "expected a number"]),
+    ("position-nan", "[bullet]\naccelerometer_position = [0, 0, nan]\n",
+     "bullet.accelerometer_position", ["item 3", "finite"]),
+    ("position-scalar", "[bullet]\naccelerometer_position = 1.0\n",
+     "bullet.accelerometer_position", ["expected an array of 3 numbers"]),
+    # consistency
+    ("slip-sign-drive", "[driver]\ntorque = 10000\n[controller]\nslip_target = -0.2\n",
+     "controller.slip_target", ["slip_target > 0"]),
+    ("slip-sign-drive-zero", "[controller]\nslip_target = 0\n",
+     "controller.slip_target", ["slip_target > 0"]),
+    ("slip-sign-brake", "[driver]\ntorque = -10000\n[controller]\nslip_target = 0.2\n",
+     "controller.slip_target", ["slip_target < 0"]),
+    # presets
+    ("vehicle-preset", "[vehicle]\npreset = \"m114\"\n",
+     "vehicle.preset", ["did you mean 'm113'", "one of 'm113'"]),
+    ("terrain-preset", "[terrain]\npreset = \"ice\"\n",
+     "terrain.preset", ["'frozen_snow'", "'snow_literature'"]),
+    ("preset-not-string", "[terrain]\npreset = 1\n", "terrain.preset", ["expected a string"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "words"),
+    [case[1:] for case in ERROR_CASES],
+    ids=[case[0] for case in ERROR_CASES],
+)
+def test_error_message(tmp_path, text, key, words):
+    path = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    err = info.value
+    message = str(err)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: ")
+    assert err.path == str(path)
+    assert err.key == key
+    table, _, name = key.partition(".")
+    assert (f"[{table}] {name}:" if name else f"[{table}]:") in message
+    for word in words:
+        assert word in message, (word, message)
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (None, ["file not found"]),
+        ("dir", ["cannot read", "directory"]),
+        (b"[controller]\neta = \n", ["not valid TOML", "line 2"]),
+        (b"[scenario]\nname = 'x'\nname = 'y'\n", ["not valid TOML", "line 3"]),
+        (b"[scenario]\ndescription = '\xff'\n", ["UTF-8"]),
+    ],
+    ids=["missing", "directory", "bad-toml", "duplicate-key", "not-utf8"],
+)
+def test_file_level_error(tmp_path, content, words):
+    path = tmp_path / "broken.toml"
+    if content == "dir":
+        path.mkdir()
+    elif content is not None:
+        path.write_bytes(content)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: ")
+    assert info.value.key is None
+    for word in words:
+        assert word in message, (word, message)
+
+
+def test_path_open_refuses():
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario("bad\x00name.toml")
+
+
+def test_message_names_the_file_as_given(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write(tmp_path, "[controller]\neta = -1\n", "rel.toml")
+    with pytest.raises(ScenarioError, match=r"^rel\.toml: \[controller\] eta: "):
+        load_scenario("rel.toml")
+
+
+def test_did_you_mean_eta():
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict({"controller": {"etta": 1}}, "sweep.toml")
+    assert "did you mean 'eta'?" in str(info.value)
+    assert info.value.key == "controller.etta"
+
+
+def test_odd_keys_stay_on_one_line():
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict({"controller": {"a\nb": 1}})
+    assert "\n" not in str(info.value)
+    with pytest.raises(ScenarioError, match="not a string"):
+        scenario_from_dict({"controller": {5: 1}})
+    with pytest.raises(ScenarioError, match="expected tables"):
+        scenario_from_dict([1, 2])  # type: ignore[arg-type]
+
+
+def test_huge_integers():
+    with pytest.raises(ScenarioError, match="too large"):
+        scenario_from_dict({"vehicle": {"mass": 10**400}})
+    # Beyond Python's int-to-str limit (4300 digits): the message must still be built.
+    with pytest.raises(ScenarioError, match="bits"):
+        scenario_from_dict({"vehicle": {"mass": 10**5000}})
+    with pytest.raises(ScenarioError, match="not a string"):
+        scenario_from_dict({10**5000: {}})
+
+
+# --------------------------------------------------------------------------------------------
+# Finding and listing
+# --------------------------------------------------------------------------------------------
+
+
+def test_find_scenario_by_name():
+    assert find_scenario("accel_frozen_snow").resolve() == SCENARIO_DIR / "accel_frozen_snow.toml"
+    with_suffix = find_scenario("brake_frozen_snow.toml")
+    assert with_suffix.resolve() == SCENARIO_DIR / "brake_frozen_snow.toml"
+
+
+def test_find_scenario_by_path(tmp_path):
+    path = write(tmp_path, "", "elsewhere.toml")
+    assert find_scenario(str(path)) == path
+
+
+def test_find_scenario_prefers_working_directory(tmp_path, monkeypatch):
+    (tmp_path / "scenarios").mkdir()
+    local = write(tmp_path / "scenarios", "", "accel_frozen_snow.toml")
+    monkeypatch.chdir(tmp_path)
+    assert find_scenario("accel_frozen_snow").resolve() == local.resolve()
+    # A name only shipped is still found.
+    assert find_scenario("brake_frozen_snow").resolve() == SCENARIO_DIR / "brake_frozen_snow.toml"
+
+
+def test_find_scenario_unknown(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ScenarioError) as info:
+        find_scenario("accel_frozen_snw")
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith("accel_frozen_snw: ")
+    assert "did you mean 'accel_frozen_snow'?" in message
+    for name in SHIPPED:
+        assert name in message
+    with pytest.raises(ScenarioError, match="available: accel_frozen_snow"):
+        find_scenario("xyzzy")
+
+
+def test_list_scenarios():
+    listing = list_scenarios()
+    assert listing == sorted(listing)
+    names = [name for name, _ in listing]
+    assert set(SHIPPED) <= set(names)
+    descriptions = dict(listing)
+    expected = parsed("brake_frozen_snow")["scenario"]["description"]
+    assert descriptions["brake_frozen_snow"] == expected
+
+
+# --------------------------------------------------------------------------------------------
+# Overrides
+# --------------------------------------------------------------------------------------------
+
+
+def test_apply_overrides_sets_nested_values_without_touching_input():
+    data = parsed("accel_frozen_snow")
+    before = copy.deepcopy(data)
+    out = apply_overrides(data, {"controller.eta": 8000.0, "bullet.solver_iterations": 20})
+    assert data == before
+    assert out["controller"]["eta"] == 8000.0
+    assert out["bullet"] == {"solver_iterations": 20}
+    assert out["controller"]["lam"] == data["controller"]["lam"]
+    out["scenario"]["name"] = "changed"
+    assert data["scenario"]["name"] == "accel_frozen_snow"  # a deep copy
+    s = scenario_from_dict(out, "accel_frozen_snow.toml")
+    assert s.controller.eta == 8000.0 and s.bullet.solver_iterations == 20
+
+
+def test_read_override_validate_like_the_command_line(tmp_path):
+    path = find_scenario("brake_frozen_snow")
+    data = apply_overrides(read_scenario_dict(path), {"controller.eta": 8000.0})
+    s = scenario_from_dict(data, str(path))
+    assert s.name == "brake_frozen_snow" and s.source == str(path)
+    assert s.controller.eta == 8000.0 and s.controller.slip_target == -0.2
+    with pytest.raises(ScenarioError, match=r"broken\.toml: not valid TOML"):
+        read_scenario_dict(write(tmp_path, "[a\n", "broken.toml"))
+
+
+def test_overrides_are_validated_afterwards():
+    out = apply_overrides(parsed("accel_frozen_snow"), {"controller.eta": -1.0})
+    with pytest.raises(ScenarioError, match=r"\[controller\] eta: .*>= 0"):
+        scenario_from_dict(out, "sweep")
+
+
+@pytest.mark.parametrize("key", ["eta", "controller.", ".eta", "a.b.c"])
+def test_apply_overrides_bad_key(key):
+    with pytest.raises(ScenarioError, match="table.key"):
+        apply_overrides({}, {key: 1})
+
+
+def test_apply_overrides_through_a_non_table():
+    with pytest.raises(ScenarioError, match="cannot set"):
+        apply_overrides({"controller": 5}, {"controller.eta": 1})
+
+
+# --------------------------------------------------------------------------------------------
+# Property: random damage gives a Scenario or a ScenarioError, never another exception
+# --------------------------------------------------------------------------------------------
+
+SHIPPED_DATA = {name: parsed(name) for name in SHIPPED}
+
+# Values that are often valid, so that accepted mutations are common too.
+PLAUSIBLE = st.sampled_from(
+    [0, 1, 2, 0.001, 0.0005, 0.2, -0.2, 0.5, 500.0, 1000.0, 1e4, 15.0, "peak", "model",
+     "acceleration", "m113", "snow_literature", "frozen_snow", True, False]
+)
+RANDOM_VALUE = st.one_of(
+    PLAUSIBLE,
+    st.text(max_size=8),
+    st.booleans(),
+    st.integers(),
+    st.integers(min_value=-(10**400), max_value=10**400),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([math.nan, math.inf, -math.inf, -1.0, 1e308, -1e308, 5e-324, 0.0, -0.0]),
+    st.none(),
+    st.lists(st.integers(), max_size=3),
+    st.dictionaries(st.text(max_size=4), st.integers(), max_size=2),
+)
+TABLE_NAME = st.one_of(st.sampled_from(list(TABLE_CLASSES)), st.text(max_size=8))
+
+
+def mutate(data: dict, draw) -> None:
+    """One random change of ``data``, in place."""
+    tables = sorted(data)
+    kinds = ["delete-key", "delete-table", "add-key", "replace", "set-known", "rename-table",
+             "replace-table"]
+    kind = draw(st.sampled_from(kinds))
+    if not tables:
+        kind = "set-known"
+    if kind == "set-known":
+        table = draw(st.sampled_from(list(TABLE_CLASSES)))
+        node = data.setdefault(table, {})
+        if isinstance(node, dict):
+            node[draw(st.sampled_from(table_keys(table)))] = draw(RANDOM_VALUE)
+        return
+    table = draw(st.sampled_from(tables))
+    node = data[table]
+    if kind == "delete-table":
+        del data[table]
+    elif kind == "rename-table":
+        data[draw(TABLE_NAME)] = data.pop(table)
+    elif kind == "replace-table":
+        data[table] = draw(RANDOM_VALUE)
+    elif not isinstance(node, dict):
+        return
+    elif kind == "add-key":
+        node[draw(st.text(max_size=10))] = draw(RANDOM_VALUE)
+    elif node:
+        key = draw(st.sampled_from(sorted(node)))
+        if kind == "delete-key":
+            del node[key]
+        else:
+            node[key] = draw(RANDOM_VALUE)
+
+
+def all_fields_typed_and_finite(obj) -> None:
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            all_fields_typed_and_finite(value)
+            continue
+        hint = hints[f.name]
+        if hint is float:
+            assert type(value) is float and math.isfinite(value), (f.name, value)
+        elif hint is int:
+            assert type(value) is int, (f.name, value)
+        elif hint is bool:
+            assert type(value) is bool, (f.name, value)
+        elif hint is str:
+            assert type(value) is str, (f.name, value)
+        elif typing.get_origin(hint) is tuple:  # a position: finite floats
+            assert type(value) is tuple, (f.name, value)
+            assert all(type(v) is float and math.isfinite(v) for v in value), (f.name, value)
+        else:  # slip_target: float | str
+            assert value == "peak" or (type(value) is float and -1 < value < 1), (f.name, value)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(name=st.sampled_from(SHIPPED), n_mutations=st.integers(1, 4), data=st.data())
+def test_random_mutations_never_crash(name, n_mutations, data):
+    scenario_dict = copy.deepcopy(SHIPPED_DATA[name])
+    for _ in range(n_mutations):
+        mutate(scenario_dict, data.draw)
+    try:
+        scenario = scenario_from_dict(scenario_dict, f"{name}.toml")
+    except ScenarioError as err:
+        event("refused")  # shown by --hypothesis-show-statistics: both outcomes must be common
+        assert "\n" not in str(err)
+        assert str(err).startswith(f"{name}.toml: ")
+        return
+    event("accepted")
+    run = scenario.run
+    assert 0 < run.dt <= 0.01 and 0 < run.duration <= 3600
+    steps = 1.0 / (run.control_rate * run.dt)
+    assert run.steps_per_tick >= 1
+    assert abs(steps - run.steps_per_tick) <= 1e-9 * steps
+    assert abs(scenario.initial.torque) <= scenario.controller.torque_max
+    all_fields_typed_and_finite(scenario)
