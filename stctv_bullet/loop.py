@@ -7,7 +7,7 @@ The loop does not know which plant it drives; :func:`run_closed_loop` takes any 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -50,14 +50,16 @@ class RunResult:
     reason: str = ""
     #: Signal number for "interrupted".
     signal_number: int | None = None
-    #: Per row: whether the traction controller (rather than the driver) set the torque.
-    controlled: list[bool] = field(default_factory=list)
+
+    @property
+    def controlled(self) -> np.ndarray:
+        """Per row: whether the traction controller (rather than the driver) set the torque."""
+        return self.trajectory.column("tc_active") > 0.5
 
     def summary(self) -> dict:
         """Metrics of the run (see :func:`stctv_bullet.results.summarize`)."""
         columns = self.trajectory.as_dict()
-        metrics = summarize(columns, self.slip_target, self.scenario.braking,
-                            np.array(self.controlled, dtype=bool))
+        metrics = summarize(columns, self.slip_target, self.scenario.braking, self.controlled)
         metrics.update(
             scenario=self.scenario.name,
             engine=self.engine,
@@ -110,7 +112,7 @@ def run_closed_loop(
     units = dict(COLUMN_UNITS)
     units.update(plant.extra_units)
     extra_names = list(plant.extra_units)
-    trajectory = Trajectory(units=units)
+    trajectory = Trajectory(units, capacity=ticks + 1)
     result = RunResult(scenario, engine, trajectory, controller.slip_target)
     radius = scenario.vehicle.r
     release_speed = scenario.controller.brake_release_speed
@@ -130,14 +132,12 @@ def run_closed_loop(
                 est.va, est.vt, est.slip, out.s, out.phi,
                 out.torque_cmd, torque, state.traction, est.traction, state.resistance,
                 state.accel, est.accel, state.distance,
+                float(controller_on and not (scenario.braking and est.va < release_speed)),
                 *(state.extra[name] for name in extra_names),
             )
             if not all(math.isfinite(x) for x in row[:5]):
                 raise PlantDivergence(tick * period, "non-finite speeds")
-            trajectory.rows.append(row)
-            result.controlled.append(
-                controller_on and not (scenario.braking and est.va < release_speed)
-            )
+            trajectory.append(row)
             if progress is not None:
                 progress(tick * period)
             if scenario.braking and va <= STOP_SPEED:

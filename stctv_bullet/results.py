@@ -6,9 +6,8 @@ import json
 import math
 import os
 import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -32,6 +31,7 @@ COLUMN_UNITS: dict[str, str] = {
     "accel": "m/s^2",
     "accel_est": "m/s^2",
     "distance": "m",
+    "tc_active": "-",
 }
 
 #: Column descriptions, for the README and ``summary.json``.
@@ -54,6 +54,7 @@ COLUMN_DESCRIPTIONS: dict[str, str] = {
     "accel": "true longitudinal specific force at the accelerometer",
     "accel_est": "controller's estimate of the vehicle acceleration (x1dot)",
     "distance": "distance travelled",
+    "tc_active": "1 when the traction controller set the torque, 0 when the driver's demand did",
 }
 
 #: Band around the slip target that counts as settled (-).
@@ -65,37 +66,63 @@ STOP_SPEED = 0.05
 
 def format_number(x: float) -> str:
     """Shortest text that reads back as the same float (``repr``): exact and deterministic."""
-    if x != x:
-        return "nan"
     return repr(float(x))
 
 
-@dataclass
 class Trajectory:
-    """A run's table: one row per control tick, columns in :attr:`units` order."""
+    """A run's table: one row per control tick, columns in :attr:`units` order.
 
-    units: dict[str, str]
-    rows: list[tuple[float, ...]] = field(default_factory=list)
+    Rows go into a block of memory allocated once for the whole run, so memory does not grow
+    as a run goes on (a 300 s run at 1 kHz with 25 columns takes 60 MB, all at the start).
+
+    Parameters
+    ----------
+    units : dict of str to str
+        Column names, in order, and their units.
+    capacity : int
+        Most rows the run can produce.
+    """
+
+    def __init__(self, units: dict[str, str], capacity: int) -> None:
+        self.units = dict(units)
+        self._index = {name: k for k, name in enumerate(self.units)}
+        self._data = np.empty((max(capacity, 1), len(self.units)), dtype=float)
+        self._rows = 0
+
+    def __len__(self) -> int:
+        return self._rows
+
+    def append(self, row: Sequence[float]) -> None:
+        """Add one complete row (it is stored whole or not at all)."""
+        if self._rows == len(self._data):
+            raise IndexError(f"trajectory is full ({self._rows} rows)")
+        self._data[self._rows] = row
+        self._rows += 1
 
     @property
     def names(self) -> list[str]:
         """Column names in order."""
         return list(self.units)
 
+    @property
+    def data(self) -> np.ndarray:
+        """The rows so far, shape (rows, columns); a view, not a copy."""
+        return self._data[: self._rows]
+
     def column(self, name: str) -> np.ndarray:
-        """One column as an array."""
-        index = self.names.index(name)
-        return np.array([row[index] for row in self.rows], dtype=float)
+        """One column of the rows so far."""
+        return self.data[:, self._index[name]]
 
     def as_dict(self) -> dict[str, np.ndarray]:
-        """All columns as arrays."""
-        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.units))
-        return {name: data[:, k] for k, name in enumerate(self.units)}
+        """All columns of the rows so far."""
+        data = self.data
+        return {name: data[:, k] for name, k in self._index.items()}
 
     def csv_text(self) -> str:
-        """The table as CSV text (header row, then one line per tick)."""
+        """The table as CSV text: a header row, then one line per tick, each number written as
+        the shortest text that reads back as the same float."""
         lines = [",".join(self.names)]
-        lines.extend(",".join(format_number(x) for x in row) for row in self.rows)
+        lines.extend(",".join(map(format_number, row)) for row in self.data.tolist())
         return "\n".join(lines) + "\n"
 
 
@@ -227,8 +254,3 @@ def rms_and_max(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     if len(d) == 0:
         return math.nan, math.nan
     return float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d)))
-
-
-def units_table(names: Iterable[str], units: dict[str, str]) -> dict[str, str]:
-    """The units of the named columns."""
-    return {name: units[name] for name in names}

@@ -127,7 +127,7 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "metrics": {k: v for k, v in metrics.items() if k in metric_units},
         "metric_units": {k: u for k, u in metric_units.items() if k in metrics},
         "settling_band": 0.02,
-        "rows": len(result.trajectory.rows),
+        "rows": len(result.trajectory),
         "columns": {
             name: {"unit": unit, "description": COLUMN_DESCRIPTIONS.get(name, "engine quantity")}
             for name, unit in units.items()
@@ -146,7 +146,7 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True) -> list
     summary_path = out_dir / "summary.json"
     atomic_write_text(summary_path, json_text(summary_document(result)))
     written.append(summary_path)
-    if plot and result.trajectory.rows:
+    if plot and len(result.trajectory):
         peak = peak_slip(scenario.vehicle, scenario.terrain)
         sign = -1.0 if scenario.braking else 1.0
         plot_path = out_dir / "plot.png"

@@ -106,17 +106,14 @@ def test_force_balance_of_eq2_and_eq3_from_the_columns(name: str) -> None:
     assert np.max(np.abs((lhs3 - side)[moving])) < 2e-3 * np.max(np.abs(torque))
 
 
-@pytest.mark.parametrize("name", ["accel_frozen_snow", "accel_frozen_snow_no_tc",
-                                  "brake_frozen_snow", "brake_frozen_snow_no_tc"])
-def test_energy_balance(name: str) -> None:
-    """Work of the torques = change of kinetic energy + losses, within 0.5 %.
+def energy_balance(cols: dict, vehicle) -> tuple[float, float]:
+    """Work of the torques and (change of kinetic energy + losses) over a run (J).
 
     Losses: resistance R va, sprocket friction 2 Tw omega, slip H (vt - va); a locked track's
-    brake does no work. Kinetic energy: M va^2 / 2 + 2 Jw omega^2 / 2.
+    brake does no work. Kinetic energy: M va^2 / 2 + 2 Jw omega^2 / 2. The torque is held over
+    each control period, the speeds are integrated by the trapezoid rule.
     """
-    scenario = shipped(name, True)
-    v = scenario.vehicle
-    cols = analytic_run(name, True).trajectory.as_dict()
+    v = vehicle
     t, va, vt, h, r, torque = (cols[k] for k in ("t", "va", "vt", "traction", "resistance",
                                                  "torque"))
     omega = vt / v.r
@@ -124,10 +121,17 @@ def test_energy_balance(name: str) -> None:
     work = float(np.sum(2.0 * torque[:-1] * 0.5 * (omega[1:] + omega[:-1]) * np.diff(t)))
     kinetic = 0.5 * v.mass * va**2 + v.jw * omega**2
     losses = trap(r * va) + trap(2.0 * sprocket_friction(vt, v) * omega) + trap(h * (vt - va))
-    balance = kinetic[-1] - kinetic[0] + losses
+    return work, kinetic[-1] - kinetic[0] + losses
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "accel_frozen_snow_no_tc",
+                                  "brake_frozen_snow", "brake_frozen_snow_no_tc"])
+def test_energy_balance(name: str) -> None:
+    """Work of the torques = change of kinetic energy + losses, within 0.5 %."""
+    work, balance = energy_balance(analytic_run(name, True).trajectory.as_dict(),
+                                   shipped(name).vehicle)
     assert work == pytest.approx(balance, rel=5e-3)
-    # and the terms are not trivially zero: the check has something to check
-    assert abs(balance) > 1e4
+    assert abs(balance) > 1e4  # the terms are not trivially zero
 
 
 def test_brake_never_spins_a_track_backwards() -> None:

@@ -1,0 +1,194 @@
+"""Failing well: signals, divergence, atomic outputs, numerics at the edges, long runs."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, shipped
+from stctv_bullet import cli, runner
+from stctv_bullet.loop import run_closed_loop
+from stctv_bullet.params import TERRAIN_PRESETS, DriverParams, InitialState, RunParams
+from stctv_bullet.plants.analytic import AnalyticPlant
+from stctv_bullet.plants.base import PlantDivergence
+from stctv_bullet.results import atomic_write_text, read_csv
+from stctv_bullet.terrain import peak_slip
+from test_analytic import energy_balance
+
+
+def _start(out: Path, duration: float) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "stctv_bullet", "run", str(ROOT / "scenarios/accel_frozen_snow.toml"),
+         "--engine", "analytic", "--out", str(out), "--set", f"scenario.duration={duration}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: int,
+                                                          status: int) -> None:
+    out = tmp_path / "run"
+    proc = _start(out, 600.0)
+    # wait until the simulation runs (the output folder is prepared just before it starts)
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.5)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["status"] == "interrupted"
+    lines = (out / "trajectory.csv").read_text().splitlines()
+    width = len(lines[0].split(","))
+    assert len(lines) > 100
+    assert all(len(line.split(",")) == width for line in lines)
+    cols = read_csv(out / "trajectory.csv")
+    assert summary["rows"] == len(cols["t"])
+    assert 0.0 < cols["t"][-1] < 600.0
+    assert np.all(np.isfinite(cols["va"]))
+
+
+class DivergingPlant(AnalyticPlant):
+    """The paper's plant, made to fail its health check at t = 0.5 s."""
+
+    def advance(self, torque_left: float, torque_right: float, steps: int):
+        state = super().advance(torque_left, torque_right, steps)
+        if state.t >= 0.5:
+            raise PlantDivergence(state.t, "vt = nan (test)")
+        return state
+
+
+def test_divergence_keeps_the_trajectory_and_exits_3(tmp_path: Path, monkeypatch,
+                                                     capsys) -> None:
+    monkeypatch.setattr(runner, "make_plant", lambda engine, scenario, gui=False:
+                        DivergingPlant(scenario))
+    out = tmp_path / "div"
+    assert cli.main(["run", "accel_frozen_snow", "--engine", "analytic", "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert "diverged" in err and "t = 0.5" in err and "\n" not in err.strip()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "diverged" and "vt = nan" in summary["reason"]
+    cols = read_csv(out / "trajectory.csv")
+    assert cols["t"][-1] == pytest.approx(0.499, abs=1e-9)
+
+
+def test_an_existing_result_is_never_half_overwritten(tmp_path: Path, monkeypatch) -> None:
+    target = tmp_path / "trajectory.csv"
+    atomic_write_text(target, "old complete content\n")
+
+    def broken_replace(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError):
+        atomic_write_text(target, "new content that never lands\n" * 1000)
+    assert target.read_text() == "old complete content\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["trajectory.csv"]
+
+
+def _run(scenario):
+    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+
+
+def _finite(result) -> bool:
+    return bool(np.all(np.isfinite(result.trajectory.data)))
+
+
+def test_zero_driver_torque_stays_at_rest() -> None:
+    scenario = shipped("accel_frozen_snow", ideal=False)
+    scenario = replace(scenario, driver=DriverParams(torque=0.0),
+                       initial=InitialState(torque=0.0), run=replace(scenario.run, duration=1.0))
+    result = _run(scenario)
+    assert _finite(result)
+    assert np.all(result.trajectory.column("va") == 0.0)
+    assert np.all(result.trajectory.column("torque") == 0.0)
+
+
+def test_braking_from_rest_stops_at_once() -> None:
+    scenario = shipped("brake_frozen_snow", ideal=False)
+    scenario = replace(scenario, initial=InitialState(va=0.0, vt=0.0, torque=0.0))
+    result = _run(scenario)
+    assert result.status == "stopped" and len(result.trajectory) == 1
+    summary = result.summary()
+    assert summary["stop_time"] == 0.0 and summary["stop_distance"] == 0.0
+
+
+def test_braking_run_ends_exactly_at_rest() -> None:
+    result = _run(shipped("brake_frozen_snow", ideal=True))
+    va = result.trajectory.column("va")
+    assert result.status == "stopped"
+    assert 0.0 <= va[-1] <= 0.05 and np.all(va[:-1] > 0.05)
+    assert np.all(result.trajectory.column("vt") >= 0.0)
+
+
+@pytest.mark.parametrize("preset", sorted(TERRAIN_PRESETS))
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_peak_target_on_each_preset(preset: str, name: str) -> None:
+    scenario = shipped(name, ideal=True)
+    terrain = TERRAIN_PRESETS[preset]
+    scenario = replace(scenario, terrain=terrain, terrain_preset=preset,
+                       controller=replace(scenario.controller, slip_target="peak"))
+    result = _run(scenario)
+    assert _finite(result)
+    peak = peak_slip(scenario.vehicle, terrain)
+    assert abs(result.slip_target) == pytest.approx(peak)
+    summary = result.summary()
+    assert summary["settling_time"] is not None
+    assert summary["final_slip"] == pytest.approx(result.slip_target, abs=0.005)
+
+
+def test_terrain_too_weak_to_move_the_vehicle() -> None:
+    """Snow with no cohesion and almost no friction: the tracks spin, the hull barely creeps."""
+    scenario = shipped("accel_frozen_snow", ideal=False)
+    weak = replace(scenario.terrain, c=0.0, phi_deg=0.01)
+    for enabled in (True, False):
+        s = replace(scenario, terrain=weak, run=replace(scenario.run, duration=2.0),
+                    controller=replace(scenario.controller, enabled=enabled))
+        result = _run(s)
+        assert _finite(result)
+        va = result.trajectory.column("va")
+        assert np.max(va) < 0.01
+        # the most the snow can give: W tan(0.01 deg) ~ 19 N
+        assert np.max(np.abs(result.trajectory.column("traction"))) <= \
+            s.vehicle.weight * math.tan(math.radians(0.01)) * 1.0001
+
+
+@pytest.mark.slow
+def test_long_analytic_run_memory_flat_and_energy_conserved() -> None:
+    """300 s at 1 kHz: the memory in use does not grow with the run, the energy balance holds."""
+    scenario = shipped("accel_frozen_snow", ideal=False)
+    scenario = replace(scenario, run=RunParams(duration=300.0, dt=0.001, control_rate=1000.0))
+    page = os.sysconf("SC_PAGE_SIZE")
+    samples = []
+
+    def resident_bytes() -> int:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * page
+
+    def progress(t: float) -> None:
+        if round(t * 1000) % 30_000 == 0:
+            samples.append(resident_bytes())
+
+    result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic", progress=progress)
+    assert result.status == "completed" and len(result.trajectory) == 300_001
+    # The table is reserved at the start (300 001 rows x 19 columns x 8 B = 46 MB) and the OS
+    # maps its pages as rows fill them; beyond that the resident memory must not grow: no
+    # per-tick allocation is kept. Samples every 30 s, from 30 s to 300 s.
+    assert len(samples) == 11
+    row_bytes = result.trajectory.data.shape[1] * 8
+    table_growth = (300_000 - 30_000) * row_bytes
+    growth = samples[-1] - samples[1]
+    assert growth < table_growth + 2_000_000, [s // 1000 for s in samples]
+    work, balance = energy_balance(result.trajectory.as_dict(), scenario.vehicle)
+    assert work == pytest.approx(balance, rel=5e-3)
