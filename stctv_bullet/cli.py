@@ -105,6 +105,7 @@ def _default_out(command: str, scenario: Scenario) -> Path:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """``run``: one scenario on one engine; writes the results folder."""
     from .runner import OutputError, prepare_output_dir, run_scenario, write_run
 
     scenario = load(args.scenario, args.set)
@@ -121,6 +122,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    """``compare``: one scenario on every engine, then their comparison."""
     from .compare import compare_runs
     from .runner import ENGINES, OutputError, prepare_output_dir, run_scenario, write_run
 
@@ -146,6 +148,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_terrain(args: argparse.Namespace) -> int:
+    """``terrain``: the traction-vs-slip curve of a preset, CSV and PNG."""
     from .plots import plot_terrain
     from .runner import OutputError, prepare_output_dir
     from .terrain import peak_slip, tractive_force
@@ -180,6 +183,7 @@ def cmd_terrain(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    """``list``: scenarios, presets and engines."""
     from .runner import ENGINES
     from .scenario import list_scenarios
     from .terrain import peak_slip

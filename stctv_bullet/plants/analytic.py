@@ -59,6 +59,7 @@ class AnalyticPlant:
         return dva, dvt, va, vt / v.r
 
     def reset(self) -> PlantState:
+        """Start from the scenario's initial speeds; return that state."""
         init = self._scenario.initial
         self._state = (init.va, init.vt, 0.0, 0.0)
         self._time = 0.0
@@ -66,6 +67,7 @@ class AnalyticPlant:
         return self._report(init.torque)
 
     def advance(self, torque_left: float, torque_right: float, steps: int) -> PlantState:
+        """Hold the mean of the two torques (N m) over ``steps`` RK4 steps of ``dt``."""
         torque = 0.5 * (torque_left + torque_right)
         h = self._dt
         f = self.derivatives
