@@ -253,13 +253,20 @@ class DriverParams:
 class BulletParams:
     """Settings of the PyBullet engine that change its physics or its cost."""
 
-    #: Constraint-solver iterations per step.
-    solver_iterations: int = 50
+    #: Constraint-solver iterations per step. 10: the M113 multibody (30 joints, 12 gears, 10
+    #: contacts) gives the same speeds, loads and traction to 5 digits as with 50 (gear error
+    #: 7e-8 rad instead of 3e-14) at half the cost; 5 breaks the brake and the symmetry
+    #: (tests/test_bullet_plant.py). 50 costs ~520 us a step, too slow for 2x real time at 1 kHz.
+    solver_iterations: int = 10
     #: Largest gear-constraint angle error before the run is stopped (rad).
     gear_error_max: float = 0.05
     #: Relaxation length of the track shear (m): the slip state lags the kinematic slip over
     #: this travel, which keeps a start from rest free of chatter (tyre-model practice).
     relaxation_length: float = 0.05
+    #: Speed (m/s) below which the transient slip gets extra damping, faded out as
+    #: 0.5 (1 + cos(pi v / this)). The relaxation's own damping ratio grows as v / (2 sigma
+    #: omega) ~ v / 8 m/s for the track mode (omega ~ 80 rad/s): about 0.5 at this speed.
+    low_speed_damping_speed: float = 4.0
     #: Coulomb coefficient of the sideways grip Bullet's contact gives the road wheels (-):
     #: tan(phi) of frozen snow's 19.7 deg shearing angle (PHYSICS section 5), an estimate.
     lateral_friction: float = 0.36

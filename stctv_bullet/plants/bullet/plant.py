@@ -1,0 +1,673 @@
+"""The PyBullet plant: an M113 multibody whose gear-coupled wheels emulate its tracks.
+
+What Bullet does and what this module adds (ENGINE_NOTES has the measurements behind each
+choice):
+
+- Bullet integrates the hull, the trailing arms and the wheels, carries the normal loads
+  (sphere-on-plane contacts) and the sideways grip (anisotropic friction: none along the
+  wheel's rolling direction), and couples each side's sprocket, road wheels and idler by gear
+  constraints so that their rims move at one track speed.
+- This module applies, every step: the torsion bars (spring preload, stiffness, damping) as arm
+  joint torques; the sprocket drive or brake; the longitudinal shear of the snow
+  (``terrain.piece_tractive_force``) at each road wheel's contact point, from its last-step
+  normal load and its fifth of the contact length, with an arm torque that keeps the shear off
+  the suspension as a belt would (``assets/m113/README.md``); and the motion resistances
+  (``terrain.motion_resistance``: compaction and running gear on the hull at the centre of
+  pressure, air drag at the hull's centre of mass).
+- The shear follows a transient-slip state per side with low-speed damping (:mod:`.slip`),
+  which keeps a start from rest free of chatter at 1 kHz and at 240 Hz.
+- Ground speed for the slip: the hull's centre-of-mass velocity along the heading (the hull's x
+  axis projected on the ground), corrected per side by yaw rate x half gauge.
+
+Test rigs (:meth:`BulletPlant.suspend_in_air`, :meth:`BulletPlant.hold_speeds`) serve the tests.
+
+Before t = 0 the vehicle settles on its suspension for ``scenario.bullet.settle_time`` with
+critically damped torsion bars and no drive, starting from the design ride pose (which is the
+static equilibrium by construction of the preload); then the initial speeds are set.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+import pybullet as pb
+import pybullet_data
+
+from ...params import GRAVITY, Scenario
+from ...terrain import (
+    aerodynamic_resistance,
+    motion_resistance,
+    piece_tractive_force,
+    slip_ratio,
+    sprocket_friction,
+)
+from ..base import PlantDivergence, PlantState
+from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
+from .urdf import SIDES, VehicleLayout, urdf_text
+
+#: Joint speed limit given to Bullet (rad/s): far above a sprocket at 30 m/s (122 rad/s); the
+#: default 100 rad/s would clamp a spinning track (ENGINE_NOTES).
+MAX_JOINT_SPEED = 1_000.0
+#: Largest roll or pitch before the vehicle counts as turned over (rad).
+TILT_MAX = math.radians(45.0)
+#: Longest time without any wheel contact before the vehicle counts as having left the
+#: ground (s): a jump off a bump lasts less.
+AIRBORNE_TIME_MAX = 0.2
+#: Torque of the test rig's motors that hold a sprocket's speed (N m): 100x the drive limit.
+HOLD_TORQUE = 1.0e6
+#: Coefficient of friction of the ground plane; Bullet multiplies it with the wheel's (-).
+GROUND_FRICTION = 1.0
+
+
+class BulletPlant:
+    """An M113 on frozen snow in PyBullet, behind the :class:`~stctv_bullet.plants.base.Plant` interface.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Vehicle, terrain, initial speeds, the physics step ``scenario.run.dt`` and the engine's
+        settings ``scenario.bullet``.
+    gui : bool
+        Open PyBullet's viewer instead of the headless DIRECT mode.
+    heading_deg : float
+        Initial heading (yaw) of the hull (deg): the physics must not depend on it.
+
+    Notes
+    -----
+    Positive torque drives a sprocket (minus its friction ``terrain.sprocket_friction``).
+    Negative torque brakes it: a friction torque of ``|T|`` (plus the sprocket friction) that
+    opposes its motion and can hold it at rest but never turns it backwards.
+    """
+
+    extra_units: dict[str, str] = {
+        "vt_left": "m/s",
+        "vt_right": "m/s",
+        "slip_state_left": "-",
+        "slip_state_right": "-",
+        "pitch": "rad (nose up > 0)",
+        "roll": "rad (left side up > 0)",
+        "yaw": "rad (counter-clockwise from +x)",
+        "load_front": "N (front two road-wheel pairs)",
+        "load_rear": "N (rear two road-wheel pairs)",
+        "load_total": "N (all road wheels)",
+        "gear_error_max": "rad (at the sprocket, worst over the period)",
+    }
+
+    def __init__(self, scenario: Scenario, gui: bool = False, heading_deg: float = 0.0) -> None:
+        self._scenario = scenario
+        self._vehicle = scenario.vehicle
+        self._terrain = scenario.terrain
+        self._dt = scenario.run.dt
+        self._heading = math.radians(heading_deg)
+        self._layout = VehicleLayout(scenario.vehicle)
+        self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self._client < 0:
+            raise RuntimeError("could not start a PyBullet physics server")
+        self._dir = Path(tempfile.mkdtemp(prefix="stctv_m113_"))
+        self._urdf_path = self._dir / "m113.urdf"
+        # The plant always loads the URDF generated from its own scenario's parameters.
+        self._urdf_path.write_text(urdf_text(scenario.vehicle))
+        self._built = False
+        self._hull_fixed = False
+        self._held: tuple[float, float, float] | None = None
+        self._precompute()
+
+    # ---- constants of a run -----------------------------------------------------------
+    def _precompute(self) -> None:
+        v = self._vehicle
+        lay = self._layout
+        stations = lay.stations()
+        n = v.road_wheels_per_side
+        self._n_wheels = len(stations)
+        self._n_per_side = n
+        self._wheel_side = [0 if st.side == "left" else 1 for st in stations]
+        piece = v.track_length / n
+        # Wheel k of a side (0 = front) carries the k-th fifth of the contact behind its front.
+        self._piece_bounds = [(st.index * piece, (st.index + 1) * piece) for st in stations]
+        self._wheel_pieces: list[tuple[int, int, float, float]] = []  # set by _build
+        self._front_slots = [i for i, st in enumerate(stations) if st.index < 2]
+        self._rear_slots = [i for i, st in enumerate(stations) if st.index >= n - 2]
+        self._k_bar = v.torsion_stiffness
+        self._neutral = lay.torsion_neutral_angle
+        self._half_gauge = 0.5 * v.gauge
+        hull = lay.hull_origin
+        # Arm pivots in the hull link's frame (m).
+        self._pivots = [tuple(p - h for p, h in zip(st.pivot, hull)) for st in stations]
+        sp = self._scenario.bullet.speed_sensor_position
+        ac = self._scenario.bullet.accelerometer_position
+        # Sensor mounts relative to the hull link's frame (its centre of mass).
+        self._speed_sensor = (sp[0] - hull[0], sp[1] - hull[1], sp[2] - hull[2])
+        self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
+        self._sigma = self._scenario.bullet.relaxation_length
+        self._slip_damping_time = critical_slip_damping_time(self._scenario)
+        self._fade_speed = self._scenario.bullet.low_speed_damping_speed
+        self._gear_error_limit = self._scenario.bullet.gear_error_max
+        self._airborne_steps_max = max(1, round(AIRBORNE_TIME_MAX / self._dt))
+
+    # ---- world ------------------------------------------------------------------------
+    def _build(self) -> None:
+        """Rebuild the world from scratch (keeps runs bitwise reproducible)."""
+        c = self._client
+        v = self._vehicle
+        bp = self._scenario.bullet
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=self._dt,
+            numSolverIterations=bp.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        pb.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        self._plane = pb.loadURDF(
+            str(Path(pybullet_data.getDataPath()) / "plane_implicit.urdf"), physicsClientId=c
+        )
+        pb.changeDynamics(
+            self._plane, -1, lateralFriction=GROUND_FRICTION, rollingFriction=0.0,
+            spinningFriction=0.0, restitution=0.0, physicsClientId=c,
+        )
+        hull = self._layout.hull_origin
+        ch, sh = math.cos(self._heading), math.sin(self._heading)
+        # Design ride pose: vehicle frame origin at the world origin, rotated to the heading.
+        start = (ch * hull[0] - sh * hull[1], sh * hull[0] + ch * hull[1], hull[2])
+        orientation = pb.getQuaternionFromEuler((0.0, 0.0, self._heading))
+        self._body = pb.loadURDF(
+            str(self._urdf_path), start, orientation,
+            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
+        )
+        body = self._body
+        joints: dict[str, int] = {}
+        for j in range(pb.getNumJoints(body, physicsClientId=c)):
+            joints[pb.getJointInfo(body, j, physicsClientId=c)[1].decode()] = j
+        self._joint_index = joints
+        pb.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
+        for j in joints.values():
+            pb.changeDynamics(
+                body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                maxJointVelocity=MAX_JOINT_SPEED, physicsClientId=c,
+            )
+        # Every joint has a default velocity motor: switch them off before torques act.
+        pb.setJointMotorControlArray(
+            body, list(joints.values()), pb.VELOCITY_CONTROL,
+            forces=[0.0] * len(joints), physicsClientId=c,
+        )
+        stations = self._layout.stations()
+        self._sprockets = [joints[f"{s}_sprocket_spin"] for s, _ in SIDES]
+        self._idlers = [joints[f"{s}_idler_spin"] for s, _ in SIDES]
+        self._arms = [joints[st.arm_joint] for st in stations]
+        self._wheels = [joints[st.wheel_joint] for st in stations]
+        # Road wheels: sideways grip only (no friction along their local x and z, which turn
+        # in the rolling plane; local y is the spin axis), no rolling or spinning friction.
+        for w in self._wheels:
+            pb.changeDynamics(
+                body, w, lateralFriction=bp.lateral_friction, anisotropicFriction=[0.0, 1.0, 0.0],
+                rollingFriction=0.0, spinningFriction=0.0, restitution=0.0, physicsClientId=c,
+            )
+        # Gear constraints: omega_sprocket + ratio * omega_wheel = 0 with ratio = -r_w / r_s
+        # gives equal rim speeds; erp corrects the angle drift of a velocity-only coupling.
+        self._gears: list[tuple[int, int, float]] = []  # (sprocket joint, wheel joint, r_w/r_s)
+        per_side = self._n_per_side
+        for side in range(len(SIDES)):
+            geared = [(w, v.road_wheel_radius) for w in self._wheels[side * per_side:(side + 1) * per_side]]
+            geared.append((self._idlers[side], v.idler_radius))
+            for joint, radius in geared:
+                ratio = radius / v.r
+                cid = pb.createConstraint(
+                    body, self._sprockets[side], body, joint, pb.JOINT_GEAR,
+                    (0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=c,
+                )
+                pb.changeConstraint(cid, gearRatio=-ratio, maxForce=1.0e9, erp=0.2, physicsClientId=c)
+                self._gears.append((self._sprockets[side], joint, ratio))
+        # One getJointStates call reads everything a step needs, in this order.
+        self._state_joints = self._sprockets + self._idlers + self._arms + self._wheels
+        self._torque_joints = self._arms + self._sprockets
+        # The gears as positions in that read-out: (sprocket slot, geared joint slot, r_j / r_s).
+        slot = {j: k for k, j in enumerate(self._state_joints)}
+        self._gear_slots = [(slot[s], slot[j], ratio) for s, j, ratio in self._gears]
+        # Per road wheel: (link, side 0 = left, piece start, piece end behind the contact front).
+        self._wheel_pieces = [
+            (w, side, *bounds) for w, side, bounds in zip(self._wheels, self._wheel_side, self._piece_bounds)
+        ]
+        slot_of_link = [-1] * (max(joints.values()) + 1)
+        for i, w in enumerate(self._wheels):
+            slot_of_link[w] = i
+        self._slot_of_link = slot_of_link
+        self._built = True
+
+    # ---- Plant interface ----------------------------------------------------------------
+    def reset(self) -> PlantState:
+        """Rebuild the world, settle the vehicle on its suspension, set the initial speeds."""
+        self._build()
+        self._hull_fixed = False
+        self._held = None
+        c, body = self._client, self._body
+        n = self._n_wheels
+        self._loads = [0.0] * n
+        self._contact = [(0.0, 0.0, 0.0)] * n
+        self._kappa = [0.0, 0.0]
+        self._damped_slip = [0.0, 0.0]
+        self._arm_shear_torque = [0.0] * n
+        self._brake_force = [0.0, 0.0]
+        self._airborne_steps = 0
+        self._time = 0.0
+        self._distance = 0.0
+        self._traction = 0.0
+        self._resistance = 0.0
+        self._gear_error = 0.0
+        self._sense()
+        self._prev_kinematics = (self._rot, self._lin, self._ang)
+        # Settle with critically damped bars, no drive; the clock stays at 0 meanwhile.
+        settle_steps = round(self._scenario.bullet.settle_time / self._dt)
+        damping = self._layout.torsion_critical_damping
+        for _ in range(settle_steps):
+            self._step(0.0, 0.0, damping)
+        init = self._scenario.initial
+        v = self._vehicle
+        hx, hy = self._hx, self._hy
+        pb.resetBaseVelocity(body, (init.va * hx, init.va * hy, 0.0), (0.0, 0.0, 0.0), physicsClientId=c)
+        positions = pb.getJointStates(body, self._state_joints, physicsClientId=c)
+        speeds = {}
+        for s in self._sprockets:
+            speeds[s] = init.vt / v.r
+        for i in self._idlers:
+            speeds[i] = init.vt / v.idler_radius
+        for w in self._wheels:
+            speeds[w] = init.vt / v.road_wheel_radius
+        for a in self._arms:
+            speeds[a] = 0.0
+        for joint, state in zip(self._state_joints, positions):
+            pb.resetJointState(body, joint, state[0], speeds[joint], physicsClientId=c)
+        self._sense()
+        self._theta0 = (self._theta[0], self._theta[1])
+        self._prev_kinematics = (self._rot, self._lin, self._ang)
+        # The slip state starts at its steady state for the initial speeds.
+        self._kappa = [slip_ratio(init.va, init.vt)] * 2
+        self._damped_slip = list(self._kappa)
+        self._time = 0.0
+        self._steps = 0
+        self._distance = 0.0
+        self._traction = 0.0
+        self._resistance = 0.0
+        self._gear_error = self._current_gear_error()
+        return self._report()
+
+    def advance(self, torque_left: float, torque_right: float, steps: int) -> PlantState:
+        """Hold the sprocket torques (N m) over ``steps`` physics steps; return the new state.
+
+        Raises
+        ------
+        PlantDivergence
+            Non-finite numbers, a gear-constraint error past ``scenario.bullet.gear_error_max``,
+            roll or pitch past 45 deg, or no wheel on the ground for 0.2 s.
+        """
+        if not self._built:
+            raise RuntimeError("call reset() before advance()")
+        damping = self._vehicle.torsion_damping if self._held is None else self._layout.torsion_critical_damping
+        self._gear_error = 0.0
+        for _ in range(steps):
+            self._step(torque_left, torque_right, damping)
+            self._steps += 1
+            self._time = self._steps * self._dt
+            self._check()
+        return self._report()
+
+    def close(self) -> None:
+        """Disconnect the physics server and remove the generated URDF."""
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def __del__(self) -> None:  # a plant forgotten without close() must not leak a server
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ---- test rigs ----------------------------------------------------------------------
+    def suspend_in_air(self, height: float = 1.0) -> None:
+        """Test rig: lift the hull by ``height`` (m) and fix it to the world.
+
+        The wheels hang free on their arms; the ground-contact health check is off. Call after
+        :meth:`reset`.
+        """
+        c, body = self._client, self._body
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        lifted = (pos[0], pos[1], pos[2] + height)
+        pb.resetBasePositionAndOrientation(body, lifted, orn, physicsClientId=c)
+        pb.createConstraint(
+            body, -1, -1, -1, pb.JOINT_FIXED, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), lifted,
+            childFrameOrientation=orn, physicsClientId=c,
+        )
+        self._hull_fixed = True
+        self._sense()
+
+    def hold_speeds(self, va: float, vt_left: float, vt_right: float) -> None:
+        """Test rig (a dynamometer): hold the hull's speed along its heading and the track speeds.
+
+        The hull, wheels and sprockets are set to these speeds at once (the slip state to its
+        steady state). From then on the hull's velocity along the heading is reset to ``va``
+        every step (its sideways and vertical motion stay free), each sprocket is driven by a
+        stiff velocity motor at ``vt / r``, a tow force at the centre of pressure (ground level)
+        balances the applied shear and ground resistance so that the hull does not pitch, and
+        the torsion bars are critically damped. The torques given to :meth:`advance` are ignored.
+        """
+        self._held = (va, vt_left, vt_right)
+        c, body = self._client, self._body
+        v = self._vehicle
+        hx, hy = self._hx, self._hy
+        pb.resetBaseVelocity(body, (va * hx, va * hy, 0.0), (0.0, 0.0, 0.0), physicsClientId=c)
+        n = self._n_per_side
+        for side, vt in enumerate((vt_left, vt_right)):
+            pb.setJointMotorControl2(
+                body, self._sprockets[side], pb.VELOCITY_CONTROL, targetVelocity=vt / v.r,
+                force=HOLD_TORQUE, physicsClientId=c,
+            )
+            speeds = [(self._sprockets[side], vt / v.r), (self._idlers[side], vt / v.idler_radius)]
+            speeds += [(w, vt / v.road_wheel_radius) for w in self._wheels[side * n:(side + 1) * n]]
+            for joint, speed in speeds:
+                angle = pb.getJointState(body, joint, physicsClientId=c)[0]
+                pb.resetJointState(body, joint, angle, speed, physicsClientId=c)
+        self._sense()
+        self._kappa = [slip_ratio(self._side_speed[0], vt_left), slip_ratio(self._side_speed[1], vt_right)]
+        self._damped_slip = list(self._kappa)
+
+    def sprocket_motor_torques(self) -> tuple[float, float]:
+        """Torques (N m) the sprockets' velocity motors applied over the last step (rig, brake)."""
+        states = pb.getJointStates(self._body, self._sprockets, physicsClientId=self._client)
+        return states[0][3], states[1][3]
+
+    def lateral_contact_force(self) -> float:
+        """Sum over the wheels of Bullet's friction force across the heading (N), last step."""
+        total = 0.0
+        points = pb.getContactPoints(bodyA=self._body, bodyB=self._plane, physicsClientId=self._client)
+        for cp in points:
+            for force, direction in ((cp[10], cp[11]), (cp[12], cp[13])):
+                total += force * (-self._hy * direction[0] + self._hx * direction[1])
+        return total
+
+    def wheel_loads(self) -> list[float]:
+        """Normal load of each road wheel (N), left front to back then right, last step."""
+        return list(self._loads)
+
+    # ---- one step -----------------------------------------------------------------------
+    def _step(self, torque_left: float, torque_right: float, bar_damping: float) -> None:
+        """Apply every force and torque from the sensed state, step Bullet, sense again."""
+        c, body = self._client, self._body
+        v = self._vehicle
+        terrain = self._terrain
+        dt = self._dt
+        hx, hy = self._hx, self._hy
+        held = self._held
+        if held is not None:
+            # Dynamometer: replace the velocity along the heading, keep the rest.
+            lin, ang = self._lin, self._ang
+            along = lin[0] * hx + lin[1] * hy
+            dv = held[0] - along
+            pb.resetBaseVelocity(body, (lin[0] + dv * hx, lin[1] + dv * hy, lin[2]), ang, physicsClientId=c)
+            self._lin = (lin[0] + dv * hx, lin[1] + dv * hy, lin[2])
+            self._side_speed = self._side_speeds()
+        # Transient slip per side, then the shear of each wheel's piece of the contact.
+        sigma = self._sigma
+        va_side = self._side_speed
+        vt_side = self._vt
+        kappa = self._kappa
+        damped = self._damped_slip
+        for side in (0, 1):
+            new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
+            rate = (new - kappa[side]) / dt
+            kappa[side] = new
+            weight = low_speed_weight(va_side[side], vt_side[side], self._fade_speed)
+            damped[side] = new + self._slip_damping_time * weight * rate
+        # The shear F of each wheel acts on the wheel at its contact point: the wheel gets the
+        # torque -r_w F that the gears pass to the sprocket (the track's reaction) and passes F
+        # on to its arm. The arm gets, as a joint torque, minus the moment of F about its pivot,
+        # so the shear reaches the hull with its ground-level moment but does not load the
+        # suspension, as a track belt carries its shear to the hull through its tension. Through
+        # the trailing arms alone it would jack each wheel down by F (r_w + arm rise) / lever and
+        # load the wheels unevenly (assets/m113/README.md).
+        loads = self._loads
+        contact = self._contact
+        width = v.track_width
+        traction = 0.0
+        arm_torques = self._arm_shear_torque
+        m, pos = self._rot, self._pos
+        ax, ay, az = m[1], m[4], m[7]  # arm pivot axis: the hull's y axis in the world
+        world = pb.WORLD_FRAME
+        apply_force = pb.applyExternalForce
+        for slot, ((link, side, x0, x1), load, point, pivot) in enumerate(
+            zip(self._wheel_pieces, loads, contact, self._pivots)
+        ):
+            if load <= 0.0:
+                arm_torques[slot] = 0.0
+                continue  # a wheel off the ground has no shear, not even cohesion
+            force = piece_tractive_force(damped[side], x0, x1, load, width, terrain)
+            traction += force
+            fx, fy = force * hx, force * hy
+            apply_force(body, link, (fx, fy, 0.0), point, world, physicsClientId=c)
+            # Lever from the pivot (hull-fixed, rotated into the world) to the contact point.
+            dx = point[0] - (pos[0] + m[0] * pivot[0] + m[1] * pivot[1] + m[2] * pivot[2])
+            dy = point[1] - (pos[1] + m[3] * pivot[0] + m[4] * pivot[1] + m[5] * pivot[2])
+            dz = point[2] - (pos[2] + m[6] * pivot[0] + m[7] * pivot[1] + m[8] * pivot[2])
+            moment = ax * (-dz * fy) + ay * (dz * fx) + az * (dx * fy - dy * fx)
+            arm_torques[slot] = -moment
+        # Motion resistance: compaction and running gear on the hull at the centre of pressure
+        # (ground level: no spin torque on the track, the right pitching moment), air drag at the
+        # hull's centre of mass. Same terrain functions and rest smoothing as the analytic plant.
+        va = self._va_cm
+        total_load = self._load_total
+        drag = aerodynamic_resistance(va, v)
+        ground = motion_resistance(va, v, terrain, total_load) - drag if total_load > 0.0 else 0.0
+        if ground != 0.0:
+            pb.applyExternalForce(body, -1, (-ground * hx, -ground * hy, 0.0), self._pressure_centre, pb.WORLD_FRAME, physicsClientId=c)
+        if drag != 0.0:
+            pb.applyExternalForce(body, -1, (-drag * hx, -drag * hy, 0.0), self._pos, pb.WORLD_FRAME, physicsClientId=c)
+        if held is not None:
+            tow = ground - traction
+            pb.applyExternalForce(body, -1, (tow * hx, tow * hy, 0.0), self._pressure_centre, pb.WORLD_FRAME, physicsClientId=c)
+        self._traction = traction
+        self._resistance = ground + drag
+        # Torsion bars (preload about the neutral angle, stiffness, damping) and the shear's
+        # compensation on the arms.
+        k_bar, neutral = self._k_bar, self._neutral
+        torques = [
+            -k_bar * (st[0] - neutral) - bar_damping * st[1] + shear
+            for st, shear in zip(self._arm_states, arm_torques)
+        ]
+        # Sprockets: drive torque less friction, or a brake that only opposes motion.
+        if held is None:
+            brake = self._brake_force
+            for side, torque in enumerate((torque_left, torque_right)):
+                friction = sprocket_friction(vt_side[side], v)
+                if torque >= 0.0:
+                    torques.append(torque - friction)
+                    wanted = 0.0
+                else:
+                    torques.append(0.0)
+                    wanted = -torque + abs(friction)
+                if wanted != brake[side]:
+                    pb.setJointMotorControl2(
+                        body, self._sprockets[side], pb.VELOCITY_CONTROL, targetVelocity=0.0,
+                        force=wanted, physicsClientId=c,
+                    )
+                    brake[side] = wanted
+        else:
+            torques.extend((0.0, 0.0))
+        pb.setJointMotorControlArray(body, self._torque_joints, pb.TORQUE_CONTROL, forces=torques, physicsClientId=c)
+        pb.stepSimulation(physicsClientId=c)
+        self._prev_kinematics = (self._rot, self._lin, self._ang)
+        self._sense()
+        self._distance += self._va_cm * dt
+        error = self._current_gear_error()
+        if error > self._gear_error:
+            self._gear_error = error
+
+    # ---- sensing ------------------------------------------------------------------------
+    def _sense(self) -> None:
+        """Read the engine's state after a step into plain floats."""
+        c, body = self._client, self._body
+        v = self._vehicle
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        lin, ang = pb.getBaseVelocity(body, physicsClientId=c)
+        m = pb.getMatrixFromQuaternion(orn)
+        self._pos, self._orn, self._lin, self._ang, self._rot = pos, orn, lin, ang, m
+        # Heading: the hull's x axis projected on the ground.
+        hx, hy = m[0], m[3]
+        norm = math.hypot(hx, hy)
+        if norm > 0.0:
+            hx, hy = hx / norm, hy / norm
+        self._hx, self._hy = hx, hy
+        self._va_cm = lin[0] * hx + lin[1] * hy
+        self._side_speed = self._side_speeds()
+        states = pb.getJointStates(body, self._state_joints, physicsClientId=c)
+        r = v.r
+        self._theta = (states[0][0], states[1][0])
+        self._vt = (r * states[0][1], r * states[1][1])
+        n = self._n_wheels
+        self._arm_states = states[4:4 + n]
+        self._joint_states = states
+        # Contacts: per wheel the normal load and the load-weighted contact point (stale
+        # manifold points carry no force and would otherwise misplace it).
+        loads = [0.0] * n
+        sx = [0.0] * n
+        sy = [0.0] * n
+        sz = [0.0] * n
+        slot_of_link = self._slot_of_link
+        for cp in pb.getContactPoints(bodyA=body, bodyB=self._plane, physicsClientId=c):
+            slot = slot_of_link[cp[3]]  # only road wheels have collision shapes
+            f = cp[9]
+            on_ground = cp[6]
+            loads[slot] += f
+            sx[slot] += f * on_ground[0]
+            sy[slot] += f * on_ground[1]
+            sz[slot] += f * on_ground[2]
+        contact = self._contact
+        total = 0.0
+        px = py = pz = 0.0
+        for i in range(n):
+            f = loads[i]
+            if f > 0.0:
+                contact[i] = (sx[i] / f, sy[i] / f, sz[i] / f)
+                total += f
+                px += sx[i]
+                py += sy[i]
+                pz += sz[i]
+        self._loads = loads
+        self._load_total = total
+        if total > 0.0:
+            self._pressure_centre = (px / total, py / total, pz / total)
+            self._airborne_steps = 0
+        else:
+            self._pressure_centre = pos
+            self._airborne_steps += 1
+
+    def _side_speeds(self) -> tuple[float, float]:
+        """Ground speed along the heading under the left and right tracks (m/s).
+
+        The hull's centre-of-mass speed corrected by the yaw rate times the half gauge, so a
+        turning vehicle's inner track sees the lower speed.
+        """
+        turn = self._ang[2] * self._half_gauge
+        return (self._va_cm - turn, self._va_cm + turn)
+
+    def _point_velocity(self, r_body: tuple[float, float, float], kinematics: tuple | None = None) -> tuple[float, float, float]:
+        """World velocity (m/s) of a point fixed in the hull, given in the hull frame (m).
+
+        ``kinematics`` = (rotation matrix, linear, angular velocity) of the hull; now if None.
+        """
+        m, lin, w = kinematics or (self._rot, self._lin, self._ang)
+        rx = m[0] * r_body[0] + m[1] * r_body[1] + m[2] * r_body[2]
+        ry = m[3] * r_body[0] + m[4] * r_body[1] + m[5] * r_body[2]
+        rz = m[6] * r_body[0] + m[7] * r_body[1] + m[8] * r_body[2]
+        return (
+            lin[0] + w[1] * rz - w[2] * ry,
+            lin[1] + w[2] * rx - w[0] * rz,
+            lin[2] + w[0] * ry - w[1] * rx,
+        )
+
+    def _specific_force(self, ax: float, ay: float, az: float) -> float:
+        """Specific force along the hull's x axis (m/s^2) for a point acceleration (m/s^2)."""
+        m = self._rot
+        return ax * m[0] + ay * m[3] + (az + GRAVITY) * m[6]
+
+    def _current_gear_error(self) -> float:
+        """Worst gear-constraint angle error (rad at the sprocket) of the current state."""
+        states = self._joint_states
+        worst = 0.0
+        for sprocket, joint, ratio in self._gear_slots:
+            e = abs(states[sprocket][0] - ratio * states[joint][0])
+            if e > worst:
+                worst = e
+        return worst
+
+    def _check(self) -> None:
+        """Health checks after a step; raise :class:`PlantDivergence` on failure."""
+        t = self._time
+        numbers = (
+            self._pos[0] + self._pos[1] + self._pos[2] + self._lin[0] + self._lin[1] + self._lin[2]
+            + self._ang[0] + self._ang[1] + self._ang[2] + self._vt[0] + self._vt[1]
+            + self._load_total + self._theta[0] + self._theta[1]
+        )
+        if not math.isfinite(numbers):
+            raise PlantDivergence(t, "non-finite state or contact force in the engine")
+        if self._gear_error > self._gear_error_limit:
+            raise PlantDivergence(
+                t, f"gear-constraint error {self._gear_error:.4f} rad > {self._gear_error_limit} rad"
+            )
+        roll, pitch = self._roll_pitch()
+        if abs(roll) > TILT_MAX or abs(pitch) > TILT_MAX:
+            raise PlantDivergence(t, f"vehicle turned over (roll {math.degrees(roll):.1f} deg, pitch {math.degrees(pitch):.1f} deg)")
+        if not self._hull_fixed and self._airborne_steps >= self._airborne_steps_max:
+            raise PlantDivergence(t, f"no road wheel on the ground for {AIRBORNE_TIME_MAX} s")
+
+    def _roll_pitch(self) -> tuple[float, float]:
+        """Roll (left side up > 0) and pitch (nose up > 0) of the hull (rad)."""
+        m = self._rot
+        pitch = math.asin(max(-1.0, min(1.0, m[6])))  # hull x axis's rise: z-component
+        roll = math.atan2(m[7], m[8])  # hull y axis's rise against the z axis's uprightness
+        return roll, pitch
+
+    def _report(self) -> PlantState:
+        v_sensor = self._point_velocity(self._speed_sensor)
+        va = v_sensor[0] * self._hx + v_sensor[1] * self._hy
+        # Accelerometer: finite difference of its mount's velocity over the last step.
+        a_now = self._point_velocity(self._accel_sensor)
+        a_prev = self._point_velocity(self._accel_sensor, self._prev_kinematics)
+        dt = self._dt
+        accel = self._specific_force(
+            (a_now[0] - a_prev[0]) / dt, (a_now[1] - a_prev[1]) / dt, (a_now[2] - a_prev[2]) / dt
+        )
+        roll, pitch = self._roll_pitch()
+        yaw = math.atan2(self._rot[3], self._rot[0])
+        loads = self._loads
+        return PlantState(
+            t=self._time,
+            va=va,
+            vt_left=self._vt[0],
+            vt_right=self._vt[1],
+            theta_left=self._theta[0] - self._theta0[0],
+            theta_right=self._theta[1] - self._theta0[1],
+            accel=accel,
+            traction=self._traction,
+            resistance=self._resistance,
+            distance=self._distance,
+            extra={
+                "vt_left": self._vt[0],
+                "vt_right": self._vt[1],
+                "slip_state_left": self._kappa[0],
+                "slip_state_right": self._kappa[1],
+                "pitch": pitch,
+                "roll": roll,
+                "yaw": yaw,
+                "load_front": sum(loads[i] for i in self._front_slots),
+                "load_rear": sum(loads[i] for i in self._rear_slots),
+                "load_total": self._load_total,
+                "gear_error_max": self._gear_error,
+            },
+        )

@@ -1,0 +1,293 @@
+"""The PyBullet plant: its multibody, its physics against closed forms and the analytic plant.
+
+Every test builds its plants in DIRECT mode from ``Scenario()`` defaults (frozen snow, M113),
+varied with :func:`dataclasses.replace`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from stctv_bullet.params import GRAVITY, BulletParams, InitialState, RunParams, Scenario
+from stctv_bullet.plants.analytic import AnalyticPlant
+from stctv_bullet.plants.base import PlantDivergence
+from stctv_bullet.plants.bullet import BulletPlant
+from stctv_bullet.plants.bullet.slip import critical_slip_damping_time, relaxed_slip_step
+from stctv_bullet.plants.bullet.urdf import ASSET_PATH, VehicleLayout, urdf_text
+from stctv_bullet.terrain import slip_ratio, tractive_force
+
+pytestmark = pytest.mark.bullet
+
+SCENARIO = Scenario()
+VEHICLE = SCENARIO.vehicle
+WEIGHT = VEHICLE.mass * GRAVITY
+
+#: The paper's initial drive torque per sprocket (N m), PHYSICS section 6.
+PAPER_TORQUE = 5_800.0
+
+
+def make_plant(scenario: Scenario = SCENARIO, heading_deg: float = 0.0) -> BulletPlant:
+    plant = BulletPlant(scenario, heading_deg=heading_deg)
+    plant.reset()
+    return plant
+
+
+def at_rate(rate_hz: float, scenario: Scenario = SCENARIO) -> Scenario:
+    """The scenario with physics and control at ``rate_hz``."""
+    return dataclasses.replace(scenario, run=RunParams(dt=1.0 / rate_hz, control_rate=rate_hz))
+
+
+# ---- the multibody ---------------------------------------------------------------------------
+def test_committed_urdf_is_regenerated_from_the_parameters() -> None:
+    assert ASSET_PATH.read_text() == urdf_text(VEHICLE), (
+        "assets/m113/m113.urdf is stale: run python -m stctv_bullet.plants.bullet.urdf"
+    )
+
+
+def test_engine_mass_and_referred_inertia_equal_the_parameters() -> None:
+    plant = make_plant()
+    try:
+        c, body = plant._client, plant._body
+        links = range(-1, pb.getNumJoints(body, physicsClientId=c))
+        total = sum(pb.getDynamicsInfo(body, j, physicsClientId=c)[0] for j in links)
+        assert total == pytest.approx(VEHICLE.mass, rel=1e-12)
+
+        def spin_inertia(joint: int) -> float:
+            return pb.getDynamicsInfo(body, joint, physicsClientId=c)[2][1]
+
+        for side in range(2):
+            wheels = plant._wheels[side * 5:(side + 1) * 5]
+            referred = (
+                spin_inertia(plant._sprockets[side])
+                + sum(spin_inertia(w) * (VEHICLE.r / VEHICLE.road_wheel_radius) ** 2 for w in wheels)
+                + spin_inertia(plant._idlers[side]) * (VEHICLE.r / VEHICLE.idler_radius) ** 2
+            )
+            assert referred == pytest.approx(VEHICLE.jw, rel=1e-12)
+    finally:
+        plant.close()
+
+
+def test_vehicle_centre_of_mass_is_over_the_middle_of_the_contact() -> None:
+    com = VehicleLayout(VEHICLE).centre_of_mass
+    assert abs(com[0]) < 1e-12 and abs(com[1]) < 1e-12
+
+
+def test_settles_on_its_suspension_with_equal_wheel_loads() -> None:
+    plant = make_plant()
+    try:
+        loads = plant.wheel_loads()
+        assert sum(loads) == pytest.approx(WEIGHT, rel=0.01)
+        assert max(loads) - min(loads) < 1e-3 * WEIGHT / 10
+        # Settled: a second at rest changes nothing measurable.
+        state = plant.advance(0.0, 0.0, 1000)
+        assert abs(state.va) < 1e-4 and abs(state.extra["pitch"]) < 1e-4
+        assert sum(plant.wheel_loads()) == pytest.approx(WEIGHT, rel=1e-3)
+    finally:
+        plant.close()
+
+
+def test_spinning_one_side_in_the_air_gives_jw() -> None:
+    no_friction = dataclasses.replace(SCENARIO, vehicle=dataclasses.replace(VEHICLE, tw0=0.0))
+    plant = make_plant(no_friction)
+    try:
+        plant.suspend_in_air(1.0)
+        plant.advance(0.0, 0.0, 300)  # the arms swing down to their unloaded angle
+        torque, steps = 1_000.0, 500
+        start = plant.advance(0.0, 0.0, 1)
+        end = plant.advance(torque, 0.0, steps)
+        omega_rate = (end.vt_left - start.vt_left) / VEHICLE.r / (steps * SCENARIO.run.dt)
+        jw = torque / omega_rate
+        print(f"Jw from a spin in the air: {jw:.3f} kg m^2 (parameter {VEHICLE.jw})")
+        assert jw == pytest.approx(VEHICLE.jw, rel=0.01)
+        assert abs(end.vt_right) < 1e-6  # the other side is not coupled
+    finally:
+        plant.close()
+
+
+# ---- traction on a dynamometer ---------------------------------------------------------------
+@pytest.mark.parametrize("heading_deg", [0.0, 15.0, 30.0])
+def test_traction_at_forced_slip_matches_the_closed_form(heading_deg: float) -> None:
+    for target_slip in (0.2, 0.05):
+        plant = make_plant(heading_deg=heading_deg)
+        try:
+            va = 5.0
+            vt = va / (1.0 - target_slip)
+            plant.hold_speeds(va, vt, vt)
+            state = plant.advance(0.0, 0.0, 500)
+            expected = tractive_force(slip_ratio(va, vt), WEIGHT, VEHICLE, SCENARIO.terrain)
+            loads = plant.wheel_loads()
+            print(
+                f"heading {heading_deg:4.1f} deg, slip {target_slip}: H = {state.traction:.1f} N, "
+                f"closed form {expected:.1f} N ({state.traction / expected - 1:+.2e})"
+            )
+            assert max(loads) - min(loads) < 0.01 * WEIGHT / 10  # equal wheel loads
+            assert state.traction == pytest.approx(expected, rel=0.01)
+            # The reaction reaches the sprockets through the wheels and gears, and Bullet adds
+            # no longitudinal friction of its own: the holding motors carry exactly r H / 2.
+            for motor in plant.sprocket_motor_torques():
+                assert motor == pytest.approx(VEHICLE.r * expected / 2.0, rel=0.01)
+            # Along the heading, no sideways drift or grip.
+            lin = pb.getBaseVelocity(plant._body, physicsClientId=plant._client)[0]
+            heading = math.radians(heading_deg)
+            sideways = -math.sin(heading) * lin[0] + math.cos(heading) * lin[1]
+            assert abs(sideways) < 1e-3
+            assert abs(plant.lateral_contact_force()) < 1e-3 * expected
+            assert abs(state.extra["yaw"] - heading) < 1e-4
+        finally:
+            plant.close()
+
+
+# ---- driving and braking ---------------------------------------------------------------------
+def test_straight_run_with_equal_torques_is_symmetric() -> None:
+    plant = make_plant()
+    try:
+        for _ in range(10):
+            state = plant.advance(PAPER_TORQUE, PAPER_TORQUE, 100)
+            assert abs(state.vt_left - state.vt_right) < 1e-6
+        assert abs(state.extra["yaw"]) < 1e-6 and abs(state.extra["roll"]) < 1e-6
+        assert state.va > 2.0
+    finally:
+        plant.close()
+
+
+def test_a_brake_never_turns_a_track_backwards() -> None:
+    moving = dataclasses.replace(SCENARIO, initial=InitialState(va=5.0, vt=5.0))
+    for scenario, name in ((moving, "from 5 m/s"), (SCENARIO, "at rest")):
+        plant = make_plant(scenario)
+        try:
+            theta_max = 0.0
+            for _ in range(1500):
+                state = plant.advance(-10_000.0, -10_000.0, 1)
+                for vt, theta in ((state.vt_left, state.theta_left), (state.vt_right, state.theta_right)):
+                    assert vt > -1e-3, name
+                    theta_max = max(theta_max, theta)
+                    assert theta > theta_max - 1e-4, name  # never rolls back
+            # The brake has locked the tracks and holds them while the hull slides or rests.
+            assert abs(state.vt_left) < 1e-3 and abs(state.vt_right) < 1e-3
+            if scenario is moving:
+                assert state.va < 4.0  # the locked tracks slow the vehicle (slip -1)
+        finally:
+            plant.close()
+
+
+def slip_trace(scenario: Scenario, torque: float, duration: float = 1.0) -> np.ndarray:
+    """Kinematic slip of the left track, every physics step from rest."""
+    plant = make_plant(scenario)
+    try:
+        steps = round(duration / scenario.run.dt)
+        return np.array([
+            slip_ratio(s.va, s.vt_left) for s in (plant.advance(torque, torque, 1) for _ in range(steps))
+        ])
+    finally:
+        plant.close()
+
+
+def chatter_per_second(slip: np.ndarray, dt: float) -> float:
+    """Chatter measure: sign changes per second of the slip's step-to-step change.
+
+    Chatter (the force alternating between 0 and twice its value) flips the slip's increment
+    every step or two, i.e. 0.5-1 / dt per second, whatever the dynamics. A physical
+    oscillation at f Hz gives 2 f per second, the same at any step.
+    """
+    increments = np.diff(slip)
+    increments = increments[np.abs(increments) > 1e-9]  # below: rounding noise at rest
+    return float(np.count_nonzero(np.diff(np.sign(increments)))) / (len(slip) * dt)
+
+
+def track_mode_frequency(scenario: Scenario) -> float:
+    """Natural frequency (Hz) of the track against the ground's shear stiffness at rest."""
+    return 2.0 / critical_slip_damping_time(scenario) / (2.0 * math.pi)
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 240.0])
+def test_no_chatter_from_rest(rate_hz: float) -> None:
+    scenario = at_rate(rate_hz)
+    # Threshold: oscillations up to twice the track mode's natural frequency (~13 Hz) pass;
+    # chatter at 240 Hz or 1 kHz gives 120-1000 sign changes per second.
+    limit = 2.0 * 2.0 * track_mode_frequency(scenario)
+    naive = dataclasses.replace(scenario, bullet=dataclasses.replace(scenario.bullet, relaxation_length=0.0))
+    for torque in (2_000.0, PAPER_TORQUE):
+        trace = slip_trace(scenario, torque)
+        measure = chatter_per_second(trace, scenario.run.dt)
+        rms = math.sqrt(float(np.mean(np.diff(trace, 2) ** 2)))
+        print(f"{rate_hz:.0f} Hz, {torque:.0f} N m: {measure:.0f} sign changes/s (limit {limit:.0f}), rms d2 {rms:.2e}")
+        assert measure < limit
+    # The measure does see chatter: the plain last-step slip (no relaxation) chatters when the
+    # torque is below the traction limit and the vehicle creeps.
+    naive_measure = chatter_per_second(slip_trace(naive, 2_000.0), scenario.run.dt)
+    print(f"{rate_hz:.0f} Hz, no relaxation: {naive_measure:.0f} sign changes/s")
+    assert naive_measure > 2.0 * limit
+
+
+def test_relaxed_slip_steady_state_is_the_unified_slip() -> None:
+    for va, vt in ((0.0, 0.05), (3.0, 4.0), (5.0, 0.0), (10.0, 12.5)):
+        kappa = 0.0
+        for _ in range(20_000):
+            kappa = relaxed_slip_step(kappa, va, vt, 1.0 / 240.0, SCENARIO.bullet.relaxation_length)
+        assert kappa == pytest.approx(slip_ratio(va, vt), rel=1e-9, abs=1e-12)
+
+
+# ---- reproducibility and health --------------------------------------------------------------
+def test_two_fresh_plants_give_bitwise_identical_states() -> None:
+    states = []
+    for _ in range(2):
+        plant = make_plant()
+        try:
+            plant.advance(PAPER_TORQUE, PAPER_TORQUE, 200)
+            states.append(dataclasses.asdict(plant.advance(PAPER_TORQUE, 0.8 * PAPER_TORQUE, 300)))
+        finally:
+            plant.close()
+    assert states[0] == states[1]
+
+
+def test_a_broken_health_check_stops_the_run() -> None:
+    strict = dataclasses.replace(SCENARIO, bullet=BulletParams(gear_error_max=-1.0))
+    plant = make_plant(strict)
+    try:
+        with pytest.raises(PlantDivergence, match="gear-constraint"):
+            plant.advance(PAPER_TORQUE, PAPER_TORQUE, 1)
+    finally:
+        plant.close()
+
+
+def test_leaving_the_ground_stops_the_run() -> None:
+    plant = make_plant()
+    try:
+        c, body = plant._client, plant._body
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        pb.resetBasePositionAndOrientation(body, (pos[0], pos[1], pos[2] + 50.0), orn, physicsClientId=c)
+        with pytest.raises(PlantDivergence, match="ground"):
+            plant.advance(0.0, 0.0, 1000)
+    finally:
+        plant.close()
+
+
+# ---- against the paper's model -----------------------------------------------------------------
+def test_driven_run_from_rest_agrees_with_the_analytic_plant() -> None:
+    analytic = AnalyticPlant(SCENARIO)
+    analytic.reset()
+    plant = make_plant()
+    try:
+        a = analytic.advance(PAPER_TORQUE, PAPER_TORQUE, 2000)
+        b = plant.advance(PAPER_TORQUE, PAPER_TORQUE, 2000)
+    finally:
+        plant.close()
+    dva, dvt = b.va / a.va - 1.0, b.vt / a.vt - 1.0
+    print(
+        f"2 s at {PAPER_TORQUE:.0f} N m: va {a.va:.3f} (analytic) vs {b.va:.3f} (bullet) {dva:+.2%}; "
+        f"vt {a.vt:.3f} vs {b.vt:.3f} {dvt:+.2%}; H {a.traction:.0f} vs {b.traction:.0f} N; "
+        f"loads front/rear {b.extra['load_front']:.0f}/{b.extra['load_rear']:.0f} N"
+    )
+    # Load transfer to the rear (pitch ~0.014 rad at 2.5 m/s^2) loads the pieces whose shear
+    # displacement is past the stress peak (the slip runs to ~0.55 here), so the multibody's
+    # traction is ~4 % below the uniform-pressure closed form. Since b2 H is 2/3 of b3 T, a 4 %
+    # traction deficit raises the track's acceleration by ~7 % while the hull's drops by ~4 %.
+    assert b.extra["load_rear"] > b.extra["load_front"]
+    assert -0.06 < dva < 0.0
+    assert 0.0 < dvt < 0.10
+    assert b.traction == pytest.approx(a.traction, rel=0.06)
