@@ -201,10 +201,11 @@ class SensorParams:
     accel_noise: float = 0.05
     #: Accelerometer bias (m/s^2).
     accel_bias: float = 0.02
-    #: Ground-speed estimator: time constant (s) of the complementary filter that blends the
-    #: integrated accelerometer (fast) with the radar (no drift); it also carries the estimate
-    #: through the radar's dead band at low speed.
-    speed_filter_time: float = 0.05
+    #: Ground-speed estimator: response time (s) of the filter that blends the integrated
+    #: accelerometer (fast) with the radar (no drift) and estimates the accelerometer's offset;
+    #: it carries the speed through the radar's dead band at low speed. 0.1 s: the offset
+    #: settles in ~0.5 s with ~0.02 m/s^2 of noise from the radar's 0.02 m/s.
+    speed_filter_time: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -249,6 +250,10 @@ class DriverParams:
     torque: float = 10_000.0
 
 
+#: Pressure models of the PyBullet plant's track contact (:attr:`BulletParams.contact_pressure`).
+CONTACT_PRESSURES = ("wheel_loads", "uniform")
+
+
 @dataclass(frozen=True)
 class BulletParams:
     """Settings of the PyBullet engine that change its physics or its cost."""
@@ -260,6 +265,11 @@ class BulletParams:
     solver_iterations: int = 10
     #: Largest gear-constraint angle error before the run is stopped (rad).
     gear_error_max: float = 0.05
+    #: Normal pressure of each road wheel's piece of the contact: "wheel_loads" (each piece
+    #: carries its own wheel's load, so load transfer and pitch change the traction) or
+    #: "uniform" (the total load spread evenly, as the paper's model assumes; for telling the
+    #: load transfer's share of an engine difference from the rest).
+    contact_pressure: str = "wheel_loads"
     #: Relaxation length of the track shear (m): the slip state lags the kinematic slip over
     #: this travel, which keeps a start from rest free of chatter (tyre-model practice).
     relaxation_length: float = 0.05

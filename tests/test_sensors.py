@@ -115,6 +115,17 @@ def test_model_estimator_uses_the_terrain_law() -> None:
     assert e.accel == pytest.approx((e.traction - motion_resistance(10.0, v, snow)) / v.mass)
     with pytest.raises(ValueError):
         StateEstimator("kalman", SensorParams(), v, snow, PERIOD, 0.0)
-    acc = StateEstimator("acceleration", SensorParams(ideal=True), v, snow, PERIOD, 0.0).update(m)
+    acc = StateEstimator("acceleration", SensorParams(ideal=True), v, snow, PERIOD, 10.0).update(m)
     assert acc.traction == pytest.approx(v.mass * 99.0 + motion_resistance(10.0, v, snow))
     assert replace(e).va == 10.0
+
+
+def test_ground_speed_filter_learns_the_accelerometer_offset() -> None:
+    """A constant offset (bias, or g sin(pitch) on a pitched hull) is learnt from the radar."""
+    offset = 0.3
+    f = GroundSpeedFilter(time_constant=0.1, period=PERIOD, initial_speed=5.0)
+    for k in range(1, 3001):
+        v = 5.0 + 1.5 * k * PERIOD
+        f.update(v, 1.5 + offset)
+    assert f.offset == pytest.approx(offset, rel=1e-3)
+    assert f.speed == pytest.approx(5.0 + 1.5 * 3.0, abs=1e-6)
