@@ -12,7 +12,7 @@
       <inertia ixx="7806.735191666667" ixy="0" ixz="0" iyy="21630.204093333337" iyz="0" izz="26034.291170333334"/>
     </inertial>
     <visual>
-      <origin xyz="0.011456813711488184 0 0" rpy="0 0 0"/>
+      <origin xyz="0.011456813711488184 0 0.14258844107311963" rpy="0 0 0"/>
       <geometry><box size="4.86 2.69 1.4200000000000002"/></geometry>
       <material name="hull_green"/>
     </visual>
@@ -32,7 +32,7 @@
   <joint name="left_sprocket_spin" type="continuous">
     <parent link="hull"/>
     <child link="left_sprocket"/>
-    <origin xyz="1.9654568137114883 1.0795 -0.44000000000000017" rpy="0 0 0"/>
+    <origin xyz="1.9654568137114883 1.0795 -0.29741155892688054" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
@@ -51,7 +51,7 @@
   <joint name="left_idler_spin" type="continuous">
     <parent link="hull"/>
     <child link="left_idler"/>
-    <origin xyz="-1.942543186288512 1.0795 -0.5400000000000001" rpy="0 0 0"/>
+    <origin xyz="-1.942543186288512 1.0795 -0.3974115589268805" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
@@ -70,7 +70,7 @@
   <joint name="right_sprocket_spin" type="continuous">
     <parent link="hull"/>
     <child link="right_sprocket"/>
-    <origin xyz="1.9654568137114883 -1.0795 -0.44000000000000017" rpy="0 0 0"/>
+    <origin xyz="1.9654568137114883 -1.0795 -0.29741155892688054" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
@@ -89,7 +89,7 @@
   <joint name="right_idler_spin" type="continuous">
     <parent link="hull"/>
     <child link="right_idler"/>
-    <origin xyz="-1.942543186288512 -1.0795 -0.5400000000000001" rpy="0 0 0"/>
+    <origin xyz="-1.942543186288512 -1.0795 -0.3974115589268805" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
@@ -108,7 +108,7 @@
   <joint name="left_arm_0_pivot" type="revolute">
     <parent link="hull"/>
     <child link="left_arm_0"/>
-    <origin xyz="1.6337798599079294 1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="1.6337798599079294 1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -151,7 +151,7 @@
   <joint name="left_arm_1_pivot" type="revolute">
     <parent link="hull"/>
     <child link="left_arm_1"/>
-    <origin xyz="0.9667798599079295 1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="0.9667798599079295 1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -194,7 +194,7 @@
   <joint name="left_arm_2_pivot" type="revolute">
     <parent link="hull"/>
     <child link="left_arm_2"/>
-    <origin xyz="0.29977985990792944 1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="0.29977985990792944 1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -237,7 +237,7 @@
   <joint name="left_arm_3_pivot" type="revolute">
     <parent link="hull"/>
     <child link="left_arm_3"/>
-    <origin xyz="-0.3672201400920706 1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="-0.3672201400920706 1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -280,7 +280,7 @@
   <joint name="left_arm_4_pivot" type="revolute">
     <parent link="hull"/>
     <child link="left_arm_4"/>
-    <origin xyz="-1.0342201400920707 1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="-1.0342201400920707 1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -323,7 +323,7 @@
   <joint name="right_arm_0_pivot" type="revolute">
     <parent link="hull"/>
     <child link="right_arm_0"/>
-    <origin xyz="1.6337798599079294 -1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="1.6337798599079294 -1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -366,7 +366,7 @@
   <joint name="right_arm_1_pivot" type="revolute">
     <parent link="hull"/>
     <child link="right_arm_1"/>
-    <origin xyz="0.9667798599079295 -1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="0.9667798599079295 -1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -409,7 +409,7 @@
   <joint name="right_arm_2_pivot" type="revolute">
     <parent link="hull"/>
     <child link="right_arm_2"/>
-    <origin xyz="0.29977985990792944 -1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="0.29977985990792944 -1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -452,7 +452,7 @@
   <joint name="right_arm_3_pivot" type="revolute">
     <parent link="hull"/>
     <child link="right_arm_3"/>
-    <origin xyz="-0.3672201400920706 -1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="-0.3672201400920706 -1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>
@@ -495,7 +495,7 @@
   <joint name="right_arm_4_pivot" type="revolute">
     <parent link="hull"/>
     <child link="right_arm_4"/>
-    <origin xyz="-1.0342201400920707 -1.0795 -0.7008589509806757" rpy="0 0 0"/>
+    <origin xyz="-1.0342201400920707 -1.0795 -0.5582705099075562" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-0.5" upper="0.5" effort="0" velocity="0"/>
     <dynamics damping="0" friction="0"/>

@@ -203,15 +203,50 @@ class VehicleLayout:
         return parts
 
     @property
+    def belt_centroid_height(self) -> float:
+        """Height of a track belt's centre of mass above the ground (m).
+
+        The belt as a closed polyline: the ground run under the road wheels, the front run up
+        to the top of the sprocket, the top run back to the top of the idler, the rear run down
+        to the ground; uniform mass per length (single-pin shoes). 0.51 m for the M113.
+        """
+        v = self.vehicle
+        x_end = 0.5 * (v.road_wheels_per_side - 1) * v.road_wheel_spacing
+        sprocket, idler = self.sprocket_centre(1.0), self.idler_centre(1.0)
+        path = [
+            (-x_end, 0.0),
+            (x_end, 0.0),
+            (sprocket[0], sprocket[2] + v.r),
+            (idler[0], idler[2] + v.idler_radius),
+            (-x_end, 0.0),
+        ]
+        length = moment = 0.0
+        for (xa, za), (xb, zb) in zip(path[:-1], path[1:]):
+            piece = math.hypot(xb - xa, zb - za)
+            length += piece
+            moment += piece * 0.5 * (za + zb)
+        return moment / length
+
+    @property
+    def hull_box_centre_height(self) -> float:
+        """Height of the hull box's centre above the ground (m)."""
+        return 0.5 * (self.vehicle.ground_clearance + self.vehicle.hull_roof_height)
+
+    @property
     def hull_origin(self) -> Vector:
         """Hull link's centre of mass = base-link frame origin, in the vehicle frame (m).
 
-        Its x puts the vehicle's centre of mass over the middle of the contact; its z is the
-        middle of the hull box.
+        Its x puts the vehicle's centre of mass over the middle of the contact. Its z is that of
+        the hull body (the middle of the hull box) and both belts' translating mass (at the
+        belt's own centroid, far lower): lumping the belts at hull height would put the
+        vehicle's centre of mass 0.13 m too high and overstate the load transfer by 14 %.
         """
+        v = self.vehicle
         moment_x = sum(m * c[0] for m, c in self._parts())
-        z_box = 0.5 * (self.vehicle.ground_clearance + self.vehicle.hull_roof_height)
-        return (-moment_x / self.hull_link_mass, 0.0, z_box)
+        belts = self.hull_link_mass - v.hull_mass
+        z = (v.hull_mass * self.hull_box_centre_height + belts * self.belt_centroid_height) \
+            / self.hull_link_mass
+        return (-moment_x / self.hull_link_mass, 0.0, z)
 
     @property
     def centre_of_mass(self) -> Vector:
@@ -332,7 +367,7 @@ def urdf_text(vehicle: VehicleParams) -> str:
             m_hull / 12.0 * (box[0] ** 2 + box[1] ** 2),
         ),
         "    <visual>\n",
-        f'      <origin xyz="{_vec(_sub((0.0, 0.0, hull[2]), hull))}" rpy="0 0 0"/>\n',
+        f'      <origin xyz="{_vec(_sub((0.0, 0.0, layout.hull_box_centre_height), hull))}" rpy="0 0 0"/>\n',
         f'      <geometry><box size="{_vec(box)}"/></geometry>\n',
         '      <material name="hull_green"/>\n',
         "    </visual>\n",
