@@ -8,9 +8,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .plots import plot_comparison
 from .results import atomic_write_text, json_text, rms_and_max
+from .terrain import compaction_resistance, internal_resistance, motion_resistance, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
 SLIP_COMPARISON_START = 1.0
@@ -42,9 +44,15 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         out[f"{name}_rms_diff"] = rms
         out[f"{name}_max_diff"] = largest
     late = a["t"][:n] >= SLIP_COMPARISON_START
-    out["slip_mean_abs_diff_after_1s"] = (
-        float(np.mean(np.abs(b["slip"][:n][late] - a["slip"][:n][late]))) if late.any() else None
-    )
+    slip_diff = np.abs(b["slip"][:n] - a["slip"][:n])
+    out["slip_mean_abs_diff_after_1s_all_rows"] = float(np.mean(slip_diff[late])) if late.any() \
+        else None
+    # Where traction control runs on both engines, its slip is compared over the rows where
+    # both controllers set the torque: near standstill a braking driver's demand passes
+    # through and locks the track, at a time that follows the stopping distance, not the control.
+    if reference.scenario.controller.enabled:
+        late &= (a["tc_active"][:n] > 0.5) & (b["tc_active"][:n] > 0.5)
+    out["slip_mean_abs_diff_after_1s"] = float(np.mean(slip_diff[late])) if late.any() else None
     ma, mb = reference.summary(), other.summary()
     side: dict[str, Any] = {}
     for key in SIDE_BY_SIDE:
@@ -56,7 +64,57 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
             rel = (vb - va) / abs(va)
         side[key] = {reference.engine: va, other.engine: vb, "relative_diff": rel}
     out["metrics"] = side
+    if "bullet" in (reference.engine, other.engine):
+        out["load_transfer_estimate"] = load_transfer_estimate(reference)
     return out
+
+
+def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
+    """What the multibody's pitch load transfer alone should change (quasi-static estimate).
+
+    At the reference run's operating point (its mean slip and speed after the first second,
+    where its traction controller holds the slip),
+    :func:`stctv_bullet.load_transfer.traction_with_load_transfer` gives the traction with the
+    wheel loads of a pitched hull. Its change of the net force ``H - R`` changes the
+    acceleration, and so the final speed of a drive in proportion, and the stopping distance of
+    a braking run in inverse proportion.
+
+    Returns
+    -------
+    dict
+        ``operating_slip``, ``operating_speed`` (m/s), ``cg_height`` (m),
+        ``traction_relative_change``, ``metric`` (the headline metric) and
+        ``expected_relative_diff`` of it (bullet against analytic, uniform pressure).
+    """
+    from .plants.bullet.urdf import VehicleLayout
+
+    scenario = reference.scenario
+    v, terrain = scenario.vehicle, scenario.terrain
+    cols = reference.trajectory.as_dict()
+    late = cols["t"] >= SLIP_COMPARISON_START
+    if scenario.controller.enabled:
+        late &= cols["tc_active"] > 0.5  # where the slip is held, not the final lock
+    if not late.any():
+        late = np.ones(len(cols["t"]), dtype=bool)
+    slip = float(np.mean(cols["slip"][late]))
+    speed = float(np.mean(cols["va"][late]))
+    cg_height = VehicleLayout(v).centre_of_mass[2]
+    ground = compaction_resistance(v.weight, v, terrain) + internal_resistance(speed, v.mass)
+    uniform = tractive_force(slip, v.weight, v, terrain)
+    shifted = traction_with_load_transfer(slip, v, terrain, cg_height, ground)
+    net = uniform - motion_resistance(speed, v, terrain)
+    accel_change = (shifted - uniform) / net
+    braking = scenario.braking
+    return {
+        "operating_slip": slip,
+        "operating_speed": speed,
+        "cg_height": cg_height,
+        # of the traction's magnitude
+        "traction_relative_change": (abs(shifted) - abs(uniform)) / abs(uniform),
+        "metric": "stop_distance" if braking else "final_speed",
+        # d = v0^2 / (2 |a|): a relative change of |a| changes d by its opposite; v(t) = a t.
+        "expected_relative_diff": -accel_change if braking else accel_change,
+    }
 
 
 def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path) -> list[Path]:

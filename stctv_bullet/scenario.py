@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from stctv_bullet.params import (
+    CONTACT_PRESSURES,
     TERRAIN_PRESETS,
     VEHICLE_PRESETS,
     BulletParams,
@@ -229,6 +230,7 @@ _RULES: dict[str, _Rule] = {
     "controller.torque_max": _POSITIVE,
     "controller.torque_rate_max": _POSITIVE,
     "controller.estimator": _one_of(("acceleration", "model")),
+    "bullet.contact_pressure": _one_of(CONTACT_PRESSURES),
     "controller.brake_release_speed": _NON_NEGATIVE,
     "sensors.seed": _NON_NEGATIVE,
     "sensors.encoder_counts": _AT_LEAST_ONE,

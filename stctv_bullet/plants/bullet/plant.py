@@ -142,6 +142,7 @@ class BulletPlant:
         self._speed_sensor = (sp[0] - hull[0], sp[1] - hull[1], sp[2] - hull[2])
         self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
         self._sigma = self._scenario.bullet.relaxation_length
+        self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
         self._slip_damping_time = critical_slip_damping_time(self._scenario)
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
@@ -433,6 +434,11 @@ class BulletPlant:
         # the trailing arms alone it would jack each wheel down by F (r_w + arm rise) / lever and
         # load the wheels unevenly (assets/m113/README.md).
         loads = self._loads
+        if self._uniform_pressure:
+            # The total spread evenly over the wheels on the ground (the paper's assumption).
+            on_ground = sum(1 for load in loads if load > 0.0)
+            share = self._load_total / on_ground if on_ground else 0.0
+            loads = [share if load > 0.0 else 0.0 for load in loads]
         contact = self._contact
         width = v.track_width
         traction = 0.0

@@ -1,0 +1,83 @@
+"""The two plants agree: on uniform pressure to the issue's bounds, and with the multibody's load
+transfer by the amount a quasi-static pitch model predicts."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+
+import pytest
+
+from conftest import SHIPPED, shipped
+from stctv_bullet.cli import main
+from stctv_bullet.compare import compare_metrics
+from stctv_bullet.runner import run_scenario
+
+pytestmark = pytest.mark.bullet
+
+
+@lru_cache(maxsize=None)
+def pair(name: str, ideal: bool, pressure: str) -> dict:
+    scenario = shipped(name, ideal)
+    scenario = replace(scenario, bullet=replace(scenario.bullet, contact_pressure=pressure))
+    analytic = run_scenario(scenario, "analytic")
+    bullet = run_scenario(scenario, "bullet")
+    assert analytic.status in ("completed", "stopped") and bullet.status == analytic.status
+    return compare_metrics(analytic, bullet)
+
+
+def headline(name: str) -> str:
+    return "stop_distance" if name.startswith("brake") else "final_speed"
+
+
+@pytest.mark.parametrize("ideal", [True, False], ids=["ideal", "realistic"])
+@pytest.mark.parametrize("name", SHIPPED)
+def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
+    """With the paper's uniform pressure the multibody reproduces the two-state model.
+
+    Measured: speeds and stopping distances within 0.5 %, slip within 0.004 (mean after 1 s).
+    """
+    m = pair(name, ideal, "uniform")
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.02
+    assert abs(m["metrics"][headline(name)]["relative_diff"]) <= 0.03
+
+
+@pytest.mark.parametrize("ideal", [True, False], ids=["ideal", "realistic"])
+@pytest.mark.parametrize("name", SHIPPED)
+def test_load_transfer_explains_the_default_engines_difference(name: str, ideal: bool) -> None:
+    """Each wheel's piece carrying its own load: the engines differ by 1.6-4.6 %, as the pitch
+    load transfer predicts (rear-heavy when accelerating, front-heavy when braking).
+
+    The quasi-static estimate holds the slip at the reference run's operating point; the
+    uncontrolled drive's slip drifts further up the falling branch on the multibody, the
+    largest residual (1.1 percentage points), hence the 1.5-point bound.
+    """
+    m = pair(name, ideal, "wheel_loads")
+    estimate = m["load_transfer_estimate"]
+    measured = m["metrics"][estimate["metric"]]["relative_diff"]
+    assert abs(estimate["expected_relative_diff"]) > 0.015  # the effect is there to measure
+    assert measured == pytest.approx(estimate["expected_relative_diff"], abs=0.015)
+    if shipped(name).controller.enabled:
+        # the controller holds the same slip on both plants
+        assert m["slip_mean_abs_diff_after_1s"] <= 0.02
+
+
+def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    assert main(["compare", "accel_frozen_snow", "--out", str(out),
+                 "--set", "scenario.duration=1.5"]) == 0
+    for engine in ("bullet", "analytic"):
+        for name in ("trajectory.csv", "summary.json", "plot.png"):
+            assert (out / engine / name).stat().st_size > 0
+    doc = json.loads((out / "comparison.json").read_text())
+    m = doc["comparisons"]["bullet_vs_analytic"]
+    for key in ("va_rms_diff", "va_max_diff", "vt_rms_diff", "slip_rms_diff",
+                "slip_mean_abs_diff_after_1s", "load_transfer_estimate"):
+        assert key in m
+    assert set(m["metrics"]["final_speed"]) == {"bullet", "analytic", "relative_diff"}
+    assert (out / "comparison.png").stat().st_size > 20_000
+    header = (out / "bullet" / "trajectory.csv").read_text().splitlines()[0].split(",")
+    for column in ("vt_left", "vt_right", "pitch", "load_front", "load_rear", "gear_error_max"):
+        assert column in header
