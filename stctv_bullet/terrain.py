@@ -53,8 +53,9 @@ class _ScalarOps:
 
 def _ops(*values: Any) -> Any:
     """numpy for arrays, :class:`_ScalarOps` for plain numbers."""
-    if any(isinstance(v, np.ndarray) for v in values):
-        return np
+    for v in values:  # a plain loop: this runs a million times a run
+        if isinstance(v, np.ndarray):
+            return np
     return _ScalarOps
 
 
@@ -81,9 +82,12 @@ def slip_denominator(va: Number, vt: Number) -> Number:
     return xp.maximum(xp.maximum(xp.abs(va), xp.abs(vt)), SLIP_SPEED_FLOOR)
 
 
+_ONE_MINUS_INV_E = 1.0 - math.exp(-1.0)
+
+
 def hump_coefficient(kr: float) -> float:
     """``a = 1/(Kr (1 - 1/e)) - 1`` of Wong's hump shear law (-)."""
-    return 1.0 / (kr * (1.0 - math.exp(-1.0))) - 1.0
+    return 1.0 / (kr * _ONE_MINUS_INV_E) - 1.0
 
 
 def shear_stress(j: Number, tau_max: Number, terrain: TerrainParams) -> Number:

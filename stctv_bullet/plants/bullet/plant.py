@@ -33,6 +33,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pybullet as pb
 import pybullet_data
 
@@ -128,6 +129,9 @@ class BulletPlant:
         # Wheel k of a side (0 = front) carries the k-th fifth of the contact behind its front.
         self._piece_bounds = [(st.index * piece, (st.index + 1) * piece) for st in stations]
         self._wheel_pieces: list[tuple[int, int, float, float]] = []  # set by _build
+        self._wheel_side_array = np.array(self._wheel_side)
+        self._piece_start = np.array([b[0] for b in self._piece_bounds])
+        self._piece_end = np.array([b[1] for b in self._piece_bounds])
         self._front_slots = [i for i, st in enumerate(stations) if st.index < 2]
         self._rear_slots = [i for i, st in enumerate(stations) if st.index >= n - 2]
         self._k_bar = v.torsion_stiffness
@@ -447,13 +451,20 @@ class BulletPlant:
         ax, ay, az = m[1], m[4], m[7]  # arm pivot axis: the hull's y axis in the world
         world = pb.WORLD_FRAME
         apply_force = pb.applyExternalForce
-        for slot, ((link, side, x0, x1), load, point, pivot) in enumerate(
-            zip(self._wheel_pieces, loads, contact, self._pivots)
+        # All ten pieces in one array call: a tenth of the cost of ten scalar calls.
+        load_array = np.array(loads)
+        forces = piece_tractive_force(
+            np.array(damped)[self._wheel_side_array], self._piece_start, self._piece_end,
+            load_array, width, terrain,
+        )
+        # a wheel off the ground has no shear, not even cohesion
+        forces = np.where(load_array > 0.0, forces, 0.0).tolist()
+        for slot, ((link, side, x0, x1), force, point, pivot) in enumerate(
+            zip(self._wheel_pieces, forces, contact, self._pivots)
         ):
-            if load <= 0.0:
+            if force == 0.0:
                 arm_torques[slot] = 0.0
-                continue  # a wheel off the ground has no shear, not even cohesion
-            force = piece_tractive_force(damped[side], x0, x1, load, width, terrain)
+                continue
             traction += force
             fx, fy = force * hx, force * hy
             apply_force(body, link, (fx, fy, 0.0), point, world, physicsClientId=c)
