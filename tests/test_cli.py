@@ -107,13 +107,14 @@ def test_unwritable_output_folder_fails_before_running(tmp_path: Path, capsys) -
     assert "cannot write" in err and "Traceback" not in err
 
 
-def test_same_input_same_bytes_in_separate_processes(tmp_path: Path) -> None:
+@pytest.mark.parametrize("engine", ["analytic", pytest.param("bullet", marks=pytest.mark.bullet)])
+def test_same_input_same_bytes_in_separate_processes(tmp_path: Path, engine: str) -> None:
     scenario = str(ROOT / "scenarios" / "accel_frozen_snow.toml")
     outputs = []
     for k in range(2):
         cwd = tmp_path / f"cwd{k}"
         cwd.mkdir()
-        proc = run_cli("run", scenario, "--engine", "analytic", "--out", "res",
+        proc = run_cli("run", scenario, "--engine", engine, "--out", "res",
                        "--set", "scenario.duration=1.0", cwd=cwd)
         assert proc.returncode == 0, proc.stderr
         outputs.append({name: (cwd / "res" / name).read_bytes()
