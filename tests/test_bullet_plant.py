@@ -291,3 +291,28 @@ def test_driven_run_from_rest_agrees_with_the_analytic_plant() -> None:
     assert -0.06 < dva < 0.0
     assert 0.0 < dvt < 0.10
     assert b.traction == pytest.approx(a.traction, rel=0.06)
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 240.0])
+def test_no_chatter_from_rest_in_the_closed_loop(rate_hz: float) -> None:
+    """The paper's start (5 800 N m, STCTV on) through sensors and controller, at 1 kHz and at
+    240 Hz physics and control: the same chatter measure on the true slip, first second."""
+    from conftest import shipped
+    from stctv_bullet.loop import run_closed_loop
+
+    scenario = shipped("accel_frozen_snow", ideal=True)
+    scenario = dataclasses.replace(
+        scenario, run=RunParams(duration=1.0, dt=1.0 / rate_hz, control_rate=rate_hz))
+    plant = make_plant(scenario)
+    try:
+        result = run_closed_loop(scenario, plant, "bullet")
+    finally:
+        plant.close()
+    assert result.status == "completed"
+    slip = result.trajectory.column("slip")
+    limit = 2.0 * 2.0 * track_mode_frequency(scenario)
+    measure = chatter_per_second(slip, scenario.run.control_period)
+    print(f"closed loop {rate_hz:.0f} Hz: {measure:.0f} sign changes/s (limit {limit:.0f})")
+    assert measure < limit
+    # and the controller holds the slip near its target by the end of that second
+    assert abs(slip[-1] - 0.2) < 0.02
