@@ -192,3 +192,39 @@ def test_long_analytic_run_memory_flat_and_energy_conserved() -> None:
     assert growth < table_growth + 2_000_000, [s // 1000 for s in samples]
     work, balance = energy_balance(result.trajectory.as_dict(), scenario.vehicle)
     assert work == pytest.approx(balance, rel=5e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.bullet
+def test_long_engine_run_memory_flat_and_gears_hold() -> None:
+    """120 s on the multibody (the acceleration held at its slip target, then cruising at the
+    torque limit's speed): resident memory beyond the table does not grow, the gear
+    constraints stay far inside their bound, all numbers finite."""
+    from stctv_bullet.plants.bullet import BulletPlant
+
+    scenario = shipped("accel_frozen_snow", ideal=False)
+    scenario = replace(scenario, run=RunParams(duration=120.0, dt=0.001, control_rate=1000.0))
+    page = os.sysconf("SC_PAGE_SIZE")
+    samples = []
+
+    def progress(t: float) -> None:
+        if round(t * 1000) % 20_000 == 0:
+            with open("/proc/self/statm") as f:
+                samples.append(int(f.read().split()[1]) * page)
+
+    plant = BulletPlant(scenario)
+    try:
+        result = run_closed_loop(scenario, plant, "bullet", progress=progress)
+    finally:
+        plant.close()
+    assert result.status == "completed", result.reason
+    assert np.all(np.isfinite(result.trajectory.data))
+    assert len(samples) == 7
+    row_bytes = result.trajectory.data.shape[1] * 8
+    growth = samples[-1] - samples[1]
+    assert growth < (120_000 - 20_000) * row_bytes + 2_000_000, [s // 1000 for s in samples]
+    gear_error = result.trajectory.column("gear_error_max")
+    assert np.max(gear_error) < 0.1 * scenario.bullet.gear_error_max
+    # no drift: the worst error of the last 20 s is no larger than that of the first 100 s
+    t = result.trajectory.column("t")
+    assert np.max(gear_error[t > 100.0]) <= max(np.max(gear_error[t <= 100.0]), 1e-6)
