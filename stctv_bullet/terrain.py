@@ -110,21 +110,30 @@ def shear_stress(j: Number, tau_max: Number, terrain: TerrainParams) -> Number:
     return tau_max * terrain.kr * (1.0 + a * math.e * decay) * (1.0 - decay)
 
 
+def _shear_integral_closed(u: Number, a_e: float, expm1: Any) -> Number:
+    """``u + expm1(-u) + a e (expm1(-2u)/2 - expm1(-u))``: exact, but cancels for small u."""
+    return u + expm1(-u) + a_e * (expm1(-2.0 * u) / 2.0 - expm1(-u))
+
+
+def _shear_integral_series(u: Number, a_e: float) -> Number:
+    """Taylor series of :func:`_shear_integral_closed` to u^4 (truncation ~u^5)."""
+    u2 = u * u
+    return u2 * ((0.5 - u / 6.0 + u2 / 24.0) + a_e * (0.5 - u / 2.0 + 7.0 * u2 / 24.0))
+
+
 def _shear_integral(u: Number, kr: float) -> Number:
     """``int_0^u tau(Kw s)/tau_max ds`` (dimensionless), accurate down to u = 0.
 
     Closed form ``Kr [u + expm1(-u) + a e (-expm1(-u) + expm1(-2u)/2)]``; its two brackets
     cancel to ``u^2/2`` for small u, where the Taylor series is used instead.
     """
-    xp = _ops(u)
     a_e = hump_coefficient(kr) * math.e
-    u_safe = xp.maximum(u, _SERIES_LIMIT)
-    closed = u_safe + xp.expm1(-u_safe) + a_e * (xp.expm1(-2.0 * u_safe) / 2.0 - xp.expm1(-u_safe))
-    u2 = u * u
-    series = u2 * (
-        (0.5 - u / 6.0 + u2 / 24.0) + a_e * (0.5 - u / 2.0 + 7.0 * u2 / 24.0)
-    )
-    return kr * xp.where(u < _SERIES_LIMIT, series, closed)
+    if not isinstance(u, np.ndarray):  # the scalar path runs a million times a run
+        if u < _SERIES_LIMIT:
+            return kr * _shear_integral_series(u, a_e)
+        return kr * _shear_integral_closed(u, a_e, math.expm1)
+    closed = _shear_integral_closed(np.maximum(u, _SERIES_LIMIT), a_e, np.expm1)
+    return kr * np.where(u < _SERIES_LIMIT, _shear_integral_series(u, a_e), closed)
 
 
 def tractive_force(
@@ -285,3 +294,46 @@ def sprocket_friction(vt: Number, vehicle: VehicleParams) -> Number:
     """
     xp = _ops(vt)
     return vehicle.tw0 * xp.tanh(vt / REST_SMOOTHING_SPEED)
+
+
+def contiguous_piece_forces(
+    slip: float,
+    edges: list[float],
+    loads: list[float],
+    track_width: float,
+    terrain: TerrainParams,
+) -> list[float]:
+    """Tractive forces of a track's contact cut into pieces that follow one another (N).
+
+    The same law as :func:`piece_tractive_force`, for pieces ``edges[k]..edges[k+1]`` (m behind
+    the front of the contact) carrying ``loads[k]`` (N): the shear integral is evaluated once
+    per edge instead of twice per piece, on plain floats. A piece with no load has no force.
+
+    Parameters
+    ----------
+    slip : float
+        Unified slip ratio of the track (-).
+    edges : list of float
+        Piece bounds, increasing (m); one more than ``loads``.
+    loads : list of float
+        Normal force on each piece (N).
+    track_width : float
+        Track width b (m).
+    terrain : TerrainParams
+    """
+    abs_slip = abs(slip)
+    sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
+    scale = abs_slip / terrain.kw
+    kr = terrain.kr
+    integrals = [_shear_integral(scale * x, kr) for x in edges]
+    tan_phi = terrain.tan_phi
+    forces = []
+    for k, load in enumerate(loads):
+        if load <= 0.0:
+            forces.append(0.0)
+            continue
+        length = edges[k + 1] - edges[k]
+        du = max(scale * length, 1e-300)
+        tau_max = terrain.c + load / (track_width * length) * tan_phi
+        forces.append(sign * tau_max * track_width * length * (integrals[k + 1] - integrals[k]) / du)
+    return forces

@@ -104,6 +104,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964412 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="left_arm_0_pivot" type="revolute">
     <parent link="hull"/>
@@ -124,10 +128,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="left_road_wheel_0_spin" type="continuous">
     <parent link="left_arm_0"/>
@@ -147,6 +147,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964412 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="left_arm_1_pivot" type="revolute">
     <parent link="hull"/>
@@ -167,10 +171,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="left_road_wheel_1_spin" type="continuous">
     <parent link="left_arm_1"/>
@@ -190,6 +190,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964413 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="left_arm_2_pivot" type="revolute">
     <parent link="hull"/>
@@ -210,10 +214,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="left_road_wheel_2_spin" type="continuous">
     <parent link="left_arm_2"/>
@@ -233,6 +233,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964413 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="left_arm_3_pivot" type="revolute">
     <parent link="hull"/>
@@ -253,10 +257,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="left_road_wheel_3_spin" type="continuous">
     <parent link="left_arm_3"/>
@@ -276,6 +276,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964412 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="left_arm_4_pivot" type="revolute">
     <parent link="hull"/>
@@ -296,10 +300,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="left_road_wheel_4_spin" type="continuous">
     <parent link="left_arm_4"/>
@@ -319,6 +319,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964412 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="right_arm_0_pivot" type="revolute">
     <parent link="hull"/>
@@ -339,10 +343,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="right_road_wheel_0_spin" type="continuous">
     <parent link="right_arm_0"/>
@@ -362,6 +362,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964412 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="right_arm_1_pivot" type="revolute">
     <parent link="hull"/>
@@ -382,10 +386,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="right_road_wheel_1_spin" type="continuous">
     <parent link="right_arm_1"/>
@@ -405,6 +405,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964413 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="right_arm_2_pivot" type="revolute">
     <parent link="hull"/>
@@ -425,10 +429,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="right_road_wheel_2_spin" type="continuous">
     <parent link="right_arm_2"/>
@@ -448,6 +448,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964413 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="right_arm_3_pivot" type="revolute">
     <parent link="hull"/>
@@ -468,10 +472,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="right_road_wheel_3_spin" type="continuous">
     <parent link="right_arm_3"/>
@@ -491,6 +491,10 @@
       <geometry><cylinder radius="0.03" length="0.318"/></geometry>
       <material name="steel"/>
     </visual>
+    <collision>
+      <origin xyz="-0.2883230461964412 0 -0.13414104901932433" rpy="0 0 0"/>
+      <geometry><sphere radius="0.305"/></geometry>
+    </collision>
   </link>
   <joint name="right_arm_4_pivot" type="revolute">
     <parent link="hull"/>
@@ -511,10 +515,6 @@
       <geometry><cylinder radius="0.305" length="0.413"/></geometry>
       <material name="rubber"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.305"/></geometry>
-    </collision>
   </link>
   <joint name="right_road_wheel_4_spin" type="continuous">
     <parent link="right_arm_4"/>

@@ -9,7 +9,7 @@ choice):
   constraints so that their rims move at one track speed.
 - This module applies, every step: the torsion bars (spring preload, stiffness, damping) as arm
   joint torques; the sprocket drive or brake; the longitudinal shear of the snow
-  (``terrain.piece_tractive_force``) at each road wheel's contact point, from its last-step
+  (``terrain.contiguous_piece_forces``) at each road wheel's contact point, from its last-step
   normal load and its fifth of the contact length, with an arm torque that keeps the shear off
   the suspension as a belt would (``assets/m113/README.md``); and the motion resistances
   (``terrain.motion_resistance``: compaction and running gear on the hull at the centre of
@@ -33,15 +33,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pybullet as pb
 import pybullet_data
 
 from ...params import GRAVITY, Scenario
 from ...terrain import (
     aerodynamic_resistance,
+    contiguous_piece_forces,
     motion_resistance,
-    piece_tractive_force,
     slip_ratio,
     sprocket_friction,
 )
@@ -129,9 +128,10 @@ class BulletPlant:
         # Wheel k of a side (0 = front) carries the k-th fifth of the contact behind its front.
         self._piece_bounds = [(st.index * piece, (st.index + 1) * piece) for st in stations]
         self._wheel_pieces: list[tuple[int, int, float, float]] = []  # set by _build
-        self._wheel_side_array = np.array(self._wheel_side)
-        self._piece_start = np.array([b[0] for b in self._piece_bounds])
-        self._piece_end = np.array([b[1] for b in self._piece_bounds])
+        # Piece edges behind the contact front; the stations are each side front to back.
+        self._piece_edges = [k * piece for k in range(n + 1)]
+        if [b for b in self._piece_bounds[:n]] != list(zip(self._piece_edges[:-1], self._piece_edges[1:])):
+            raise AssertionError("road-wheel stations are not ordered front to back")
         self._front_slots = [i for i, st in enumerate(stations) if st.index < 2]
         self._rear_slots = [i for i, st in enumerate(stations) if st.index >= n - 2]
         self._k_bar = v.torsion_stiffness
@@ -204,11 +204,12 @@ class BulletPlant:
         self._idlers = [joints[f"{s}_idler_spin"] for s, _ in SIDES]
         self._arms = [joints[st.arm_joint] for st in stations]
         self._wheels = [joints[st.wheel_joint] for st in stations]
-        # Road wheels: sideways grip only (no friction along their local x and z, which turn
-        # in the rolling plane; local y is the spin axis), no rolling or spinning friction.
-        for w in self._wheels:
+        # Road-wheel contacts (spheres on the arms): sideways grip only (no friction along the
+        # arm's local x and z, which pitch with the arm; its local y is the hull's lateral
+        # axis), no rolling or spinning friction.
+        for arm in self._arms:
             pb.changeDynamics(
-                body, w, lateralFriction=bp.lateral_friction, anisotropicFriction=[0.0, 1.0, 0.0],
+                body, arm, lateralFriction=bp.lateral_friction, anisotropicFriction=[0.0, 1.0, 0.0],
                 rollingFriction=0.0, spinningFriction=0.0, restitution=0.0, physicsClientId=c,
             )
         # Gear constraints: omega_sprocket + ratio * omega_wheel = 0 with ratio = -r_w / r_s
@@ -237,8 +238,8 @@ class BulletPlant:
             (w, side, *bounds) for w, side, bounds in zip(self._wheels, self._wheel_side, self._piece_bounds)
         ]
         slot_of_link = [-1] * (max(joints.values()) + 1)
-        for i, w in enumerate(self._wheels):
-            slot_of_link[w] = i
+        for i, arm in enumerate(self._arms):
+            slot_of_link[arm] = i  # the arm carries its road wheel's contact sphere
         self._slot_of_link = slot_of_link
         self._built = True
 
@@ -451,14 +452,14 @@ class BulletPlant:
         ax, ay, az = m[1], m[4], m[7]  # arm pivot axis: the hull's y axis in the world
         world = pb.WORLD_FRAME
         apply_force = pb.applyExternalForce
-        # All ten pieces in one array call: a tenth of the cost of ten scalar calls.
-        load_array = np.array(loads)
-        forces = piece_tractive_force(
-            np.array(damped)[self._wheel_side_array], self._piece_start, self._piece_end,
-            load_array, width, terrain,
-        )
-        # a wheel off the ground has no shear, not even cohesion
-        forces = np.where(load_array > 0.0, forces, 0.0).tolist()
+        # Each side's pieces follow one another: one shear integral per edge. A wheel off the
+        # ground has no shear, not even cohesion.
+        per_side = self._n_per_side
+        edges = self._piece_edges
+        forces = []
+        for side in range(len(SIDES)):
+            forces += contiguous_piece_forces(
+                damped[side], edges, loads[side * per_side:(side + 1) * per_side], width, terrain)
         for slot, ((link, side, x0, x1), force, point, pivot) in enumerate(
             zip(self._wheel_pieces, forces, contact, self._pivots)
         ):
@@ -557,7 +558,7 @@ class BulletPlant:
         sz = [0.0] * n
         slot_of_link = self._slot_of_link
         for cp in pb.getContactPoints(bodyA=body, bodyB=self._plane, physicsClientId=c):
-            slot = slot_of_link[cp[3]]  # only road wheels have collision shapes
+            slot = slot_of_link[cp[3]]  # only the road-wheel spheres collide
             f = cp[9]
             on_ground = cp[6]
             loads[slot] += f

@@ -341,7 +341,8 @@ def _joint(name: str, kind: str, parent: str, child: str, origin: Vector, limits
 def urdf_text(vehicle: VehicleParams) -> str:
     """The URDF of the vehicle (text).
 
-    Only the road wheels have collision shapes, spheres of the road-wheel radius: the sprocket,
+    Only the road wheels have collision shapes, spheres of the road-wheel radius at the wheel
+    centres, carried by the (non-spinning) trailing arms: the sprocket,
     idler, arms and hull never touch the ground, and spheres are the shape on which Bullet's
     anisotropic friction works (ENGINE_NOTES).
     """
@@ -404,15 +405,18 @@ def urdf_text(vehicle: VehicleParams) -> str:
         out.append(f'      <geometry><cylinder radius="{_num(ARM_VISUAL_RADIUS)}" length="{_num(v.arm_length)}"/></geometry>\n')
         out.append('      <material name="steel"/>\n')
         out.append("    </visual>\n")
+        # The road wheel's ground contact: a sphere at the wheel centre, carried by the arm,
+        # which does not spin. On the spinning wheel link Bullet kept a stale second manifold
+        # point per wheel above ~12 m/s (20 contact points instead of 10, 25 % dearer steps).
+        out.append("    <collision>\n")
+        out.append(f'      <origin xyz="{_vec(arm_vector)}" rpy="0 0 0"/>\n')
+        out.append(f'      <geometry><sphere radius="{_num(v.road_wheel_radius)}"/></geometry>\n')
+        out.append("    </collision>\n")
         out.append("  </link>\n")
         out.append(_joint(st.arm_joint, "revolute", "hull", arm, _sub(st.pivot, hull), (-ARM_TRAVEL, ARM_TRAVEL)))
         out.append(f'  <link name="{wheel}">\n')
         out.append(_inertial(v.road_wheel_mass, v.road_wheel_transverse_inertia, v.road_wheel_spin_inertia, v.road_wheel_transverse_inertia))
         out.append(_wheel_visual(v.road_wheel_radius, WHEEL_VISUAL_WIDTH, "rubber"))
-        out.append("    <collision>\n")
-        out.append('      <origin xyz="0 0 0" rpy="0 0 0"/>\n')
-        out.append(f'      <geometry><sphere radius="{_num(v.road_wheel_radius)}"/></geometry>\n')
-        out.append("    </collision>\n")
         out.append("  </link>\n")
         out.append(_joint(st.wheel_joint, "continuous", arm, wheel, arm_vector))
     out.append("</robot>\n")
