@@ -202,6 +202,33 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """``bench``: the speed of both engines against the physics engine's own limit."""
+    from .bench import run_benchmark
+    from .results import json_text
+
+    if args.out:
+        out = Path(args.out)
+        if not out.parent.is_dir():
+            raise CliError(f"{out}: its folder does not exist")
+    results = run_benchmark(repeat=args.repeat, batch_sets=args.batch_sets,
+                            report=lambda line: print(f"  {line}", file=sys.stderr))
+    rows = [("analytic_s", "s", "10 s analytic run, CSV included"),
+            ("engine_rtf", "-", "simulated s per wall s, PyBullet closed loop"),
+            ("bare_step_rtf", "-", "same multibody stepped bare"),
+            ("overhead", "-", "bare_step_rtf / engine_rtf"),
+            ("peak_rss_mb", "MB", "peak memory of an engine run"),
+            ("batch_runs_per_s", "1/s", f"analytic runs per s, {args.batch_sets} sets at once")]
+    for key, unit, meaning in rows:
+        value = results.get(key)
+        text = "-" if value is None else f"{value:.3f}" if value < 10 else f"{value:.1f}"
+        print(f"  {key:<18} {text:>10} {unit:<4} {meaning}")
+    if args.out:
+        atomic_write_text(args.out, json_text(results))
+        print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the command line."""
     from .runner import ENGINES
@@ -235,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
                        help="terrain preset (default frozen_snow)")
     p_ter.add_argument("--out", help="folder (default results/terrain/<preset>/)")
     p_ter.set_defaults(func=cmd_terrain)
+
+    p_bench = sub.add_parser("bench", help="benchmark both engines (not a test)")
+    p_bench.add_argument("--out", help="JSON file to write the figures to")
+    p_bench.add_argument("--repeat", type=int, default=5, help="runs per figure (median)")
+    p_bench.add_argument("--batch-sets", type=int, default=1000,
+                         help="parameter sets of the batch figure")
+    p_bench.set_defaults(func=cmd_bench)
 
     p_list = sub.add_parser("list", help="list scenarios, presets and engines")
     p_list.set_defaults(func=cmd_list)

@@ -320,6 +320,24 @@ class BulletPlant:
             self._check()
         return self._report()
 
+    def step_bare(self, torque_left: float, torque_right: float, steps: int) -> None:
+        """Step the same multibody with only the sprocket torques and the torsion bars' static
+        preload applied, and nothing read back: the engine's own speed limit for this model.
+
+        For the benchmark only: no shear, no resistances, no sensing, no health checks; the
+        plant's state is not updated and :meth:`advance` must not follow.
+        """
+        c, body = self._client, self._body
+        preload = -self._k_bar * (0.0 - self._neutral)
+        torques = [preload] * len(self._arms) + [torque_left, torque_right]
+        joints = self._torque_joints
+        set_torques, step = pb.setJointMotorControlArray, pb.stepSimulation
+        control = pb.TORQUE_CONTROL
+        for _ in range(steps):
+            set_torques(body, joints, control, forces=torques, physicsClientId=c)
+            step(physicsClientId=c)
+        self._built = False
+
     def close(self) -> None:
         """Disconnect the physics server and remove the generated URDF."""
         if self._client >= 0:

@@ -1,0 +1,165 @@
+"""``stctv-bullet bench``: how fast both engines run, against the physics engine's own limit.
+
+A benchmark, not a test (these machines are noisy): each figure is the median of several runs
+in one process. The scenario is ``accel_frozen_snow`` lengthened to 10 s.
+
+- ``analytic_s``: wall time (s) of the analytic run, writing its CSV included;
+- ``engine_rtf``: simulated seconds per wall second of the PyBullet run at its default settings
+  (building the world and settling on the suspension included);
+- ``bare_step_rtf``: the same multibody, contacts and constraints stepped with only the
+  sprocket torques (and the torsion bars' static preload) applied, nothing read back;
+- ``overhead``: ``bare_step_rtf / engine_rtf`` (1.0 = the co-simulation costs nothing more);
+- ``peak_rss_mb``: peak resident memory of a process that makes one engine run (MB);
+- ``batch_runs_per_s``: analytic runs per second when many parameter sets run at once.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable
+
+from .params import Scenario
+from .results import atomic_write_text
+
+#: Scenario and simulated time of the benchmark.
+BENCH_SCENARIO = "accel_frozen_snow"
+BENCH_DURATION = 10.0
+
+#: Sprocket torque of the bare stepping (N m): the paper's initial torque.
+BARE_TORQUE = 5_800.0
+
+
+def bench_scenario() -> Scenario:
+    """``accel_frozen_snow`` with a 10 s duration."""
+    from .scenario import load_scenario, find_scenario
+
+    scenario = load_scenario(find_scenario(BENCH_SCENARIO))
+    return replace(scenario, run=replace(scenario.run, duration=BENCH_DURATION))
+
+
+def _median_time(action: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        action()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def analytic_seconds(scenario: Scenario, repeat: int) -> float:
+    """Median wall time (s) of an analytic run with its CSV written."""
+    from .runner import run_scenario
+
+    with tempfile.TemporaryDirectory() as folder:
+        target = Path(folder) / "trajectory.csv"
+
+        def one() -> None:
+            result = run_scenario(scenario, "analytic")
+            atomic_write_text(target, result.trajectory.csv_text())
+
+        return _median_time(one, repeat)
+
+
+def engine_real_time_factor(scenario: Scenario, repeat: int) -> float:
+    """Median real-time factor of the closed loop on the PyBullet engine."""
+    from .runner import run_scenario
+
+    return scenario.run.duration / _median_time(lambda: run_scenario(scenario, "bullet"), repeat)
+
+
+def bare_step_real_time_factor(scenario: Scenario, repeat: int) -> float:
+    """Median real-time factor of the multibody stepped bare (see the module docstring)."""
+    from .plants.bullet import BulletPlant
+
+    steps = round(scenario.run.duration / scenario.run.dt)
+    times = []
+    for _ in range(repeat):
+        plant = BulletPlant(scenario)
+        try:
+            plant.reset()
+            start = time.perf_counter()
+            plant.step_bare(BARE_TORQUE, BARE_TORQUE, steps)
+            times.append(time.perf_counter() - start)
+        finally:
+            plant.close()
+    return scenario.run.duration / statistics.median(times)
+
+
+def engine_peak_rss_mb() -> float:
+    """Peak resident memory (MB) of a fresh process that makes one 10 s engine run."""
+    code = (
+        "import resource\n"
+        "from stctv_bullet.bench import bench_scenario\n"
+        "from stctv_bullet.runner import run_scenario\n"
+        "run_scenario(bench_scenario(), 'bullet')\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=600)
+    return int(out.stdout.strip().splitlines()[-1]) / 1024.0  # Linux reports kB
+
+
+def batch_runs_per_second(scenario: Scenario, sets: int, repeat: int) -> float | None:
+    """Analytic runs per second with ``sets`` parameter sets integrated at once, or None when
+    the batch path is not available."""
+    try:
+        from .batch import run_batch
+    except ImportError:
+        return None
+    etas = [8_000.0 + 16_000.0 * k / max(sets - 1, 1) for k in range(sets)]
+    scenarios = [replace(scenario, controller=replace(scenario.controller, eta=eta),
+                         sensors=replace(scenario.sensors, seed=k + 1))
+                 for k, eta in enumerate(etas)]
+    return sets / _median_time(lambda: run_batch(scenarios), repeat)
+
+
+def machine() -> dict[str, Any]:
+    """What the numbers were measured on."""
+    return {
+        "platform": platform.platform(),
+        "processor": platform.machine(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+    }
+
+
+def run_benchmark(repeat: int = 5, batch_sets: int = 1000,
+                  report: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """All the figures of the module docstring, as a dict.
+
+    Parameters
+    ----------
+    repeat : int
+        Runs per figure (the engine figures use ``max(3, repeat // 2)``).
+    batch_sets : int
+        Parameter sets of the batch figure.
+    report : callable, optional
+        Called with a line of progress after each figure.
+    """
+    say = report or (lambda line: None)
+    scenario = bench_scenario()
+    engine_repeat = max(3, repeat // 2)
+    out: dict[str, Any] = {"scenario": BENCH_SCENARIO, "duration_s": BENCH_DURATION,
+                           "repeat": repeat, "machine": machine()}
+    out["analytic_s"] = analytic_seconds(scenario, repeat)
+    say(f"analytic_s {out['analytic_s']:.3f}")
+    out["engine_rtf"] = engine_real_time_factor(scenario, engine_repeat)
+    say(f"engine_rtf {out['engine_rtf']:.2f}")
+    out["bare_step_rtf"] = bare_step_real_time_factor(scenario, engine_repeat)
+    say(f"bare_step_rtf {out['bare_step_rtf']:.2f}")
+    out["overhead"] = out["bare_step_rtf"] / out["engine_rtf"]
+    out["peak_rss_mb"] = engine_peak_rss_mb()
+    say(f"peak_rss_mb {out['peak_rss_mb']:.0f}")
+    out["batch_sets"] = batch_sets
+    out["batch_runs_per_s"] = batch_runs_per_second(scenario, batch_sets, 3)
+    if out["batch_runs_per_s"] is not None:
+        say(f"batch_runs_per_s {out['batch_runs_per_s']:.0f}")
+    return out
