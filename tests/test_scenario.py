@@ -9,6 +9,7 @@ import tomllib
 import typing
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -627,3 +628,15 @@ def test_random_mutations_never_crash(name, n_mutations, data):
     assert abs(steps - run.steps_per_tick) <= 1e-9 * steps
     assert abs(scenario.initial.torque) <= scenario.controller.torque_max
     all_fields_typed_and_finite(scenario)
+    # ...and an accepted scenario runs: a few control periods on the paper's model end as
+    # completed, stopped or (cleanly) diverged, never with another exception.
+    from stctv_bullet.loop import run_closed_loop
+    from stctv_bullet.plants.analytic import AnalyticPlant
+
+    short = dataclasses.replace(scenario, run=dataclasses.replace(
+        run, duration=min(run.duration, 20 * run.control_period)))
+    result = run_closed_loop(short, AnalyticPlant(short), "analytic")
+    assert result.status in ("completed", "stopped", "diverged"), result.status
+    assert len(result.trajectory) >= 1
+    if result.status != "diverged":
+        assert np.all(np.isfinite(result.trajectory.data[:, :5]))
