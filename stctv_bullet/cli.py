@@ -7,6 +7,7 @@ Exit status: 0 done, 2 bad input (scenario, options, output folder), 3 the simul
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import tomllib
@@ -109,6 +110,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .runner import OutputError, prepare_output_dir, run_scenario, write_run
 
     scenario = load(args.scenario, args.set)
+    if args.gui:
+        if args.engine != "bullet":
+            raise CliError("--gui opens the PyBullet window: it needs --engine bullet")
+        if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            raise CliError("--gui needs a display (DISPLAY is not set); "
+                           "without --gui the engine runs headless (DIRECT mode)")
     out = Path(args.out) if args.out else _default_out("run", scenario)
     try:
         prepare_output_dir(out)

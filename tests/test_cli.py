@@ -120,3 +120,12 @@ def test_same_input_same_bytes_in_separate_processes(tmp_path: Path, engine: str
         outputs.append({name: (cwd / "res" / name).read_bytes()
                         for name in ("trajectory.csv", "summary.json", "plot.png")})
     assert outputs[0] == outputs[1]
+
+
+def test_gui_without_a_display_is_a_clear_error(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    out = tmp_path / "gui"
+    assert main(["run", "--gui", "--out", str(out)]) == 2
+    assert "display" in capsys.readouterr().err
+    assert not out.exists()
