@@ -15,17 +15,26 @@ Boundary layer (Slotine's time-varying thickness, in the units of S; PHYSICS sec
 
 The controller only lowers what the driver asks for: in drive ``0 <= T <= T_driver`` (it trims
 the engine torque), in braking ``T_driver <= T <= 0`` (it releases the brake).
+
+The law is a set of plain functions of a :class:`ControlLaw` (the run's constants): on floats
+for one run, on arrays for a batch of runs (:mod:`stctv_bullet.batch`), where drive and brake,
+controller on and off, and the slip target may differ from run to run. :class:`StctvController`
+holds one run's boundary layer and estimator and calls them.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from .estimators import Estimate, StateEstimator
 from .params import ControllerParams, Scenario, TerrainParams, VehicleParams
 from .sensors import Measurements
-from .terrain import peak_slip, slip_denominator, sprocket_friction
+from .terrain import Number, TerrainModel, _min_of, _ops, ops_for, peak_slip, per_element, \
+    slip_denominator
 
 
 def resolve_slip_target(params: ControllerParams, vehicle: VehicleParams,
@@ -47,14 +56,159 @@ def resolve_slip_target(params: ControllerParams, vehicle: VehicleParams,
     return float(params.slip_target)
 
 
-def sliding_surface(slip: float, slip_target: float, va: float, vt: float) -> float:
+def sliding_surface(slip: Number, slip_target: Number, va: Number, vt: Number) -> Number:
     """``S = (i - i_d) max(|va|, |vt|, v_floor)`` (m/s), the paper's eq. 1."""
     return (slip - slip_target) * slip_denominator(va, vt)
 
 
-def saturation(x: float) -> float:
+def saturation(x: Number) -> Number:
     """``sat(x)``: x inside [-1, 1], its sign outside."""
-    return max(-1.0, min(1.0, x))
+    xp = _ops(x)
+    return xp.maximum(-1.0, xp.minimum(1.0, x))
+
+
+class ControlLaw:
+    """The constants of the STCTV law for one run, or arrays of them for a batch of runs.
+
+    Parameters
+    ----------
+    params : ControllerParams
+        Scalar, or an "array dataclass" with one value per run in numeric fields (``enabled``
+        may be an array of bool; ``slip_target`` and ``estimator`` are not read here).
+    vehicle : VehicleParams
+        The controller's model of the vehicle (scalar or array dataclass).
+    terrain : TerrainModel
+        The controller's model of the snow (for the sprocket friction g2).
+    driver_torque : float or ndarray
+        The driver's demand (N m): negative brakes, per run.
+    slip_target : float or ndarray
+        i_d (-), resolved (:func:`resolve_slip_target`).
+    period : float
+        Control period (s).
+    boundary_layer : bool
+        True: the switching term is smoothed in the boundary layer; False: plain ``eta sgn(S)``.
+    xp : module, optional
+        ``numpy`` to work on arrays even when every parameter is a float (a batch of runs that
+        differ in their initial state or seed only); chosen from the parameters by default.
+    """
+
+    def __init__(self, params: ControllerParams, vehicle: VehicleParams, terrain: TerrainModel,
+                 driver_torque: Number, slip_target: Number, period: float,
+                 boundary_layer: bool = True, xp: Any = None) -> None:
+        if xp is None:
+            xp = terrain.xp if terrain.xp is np else ops_for(params, vehicle, driver_torque,
+                                                              slip_target)
+        self.xp = xp
+        self.terrain = terrain
+        self.slip_target = i_d = slip_target
+        self.boundary_layer = boundary_layer
+        self.braking = braking = driver_torque < 0.0
+        self.driver = driver_torque
+        self.enabled = params.enabled
+        b3 = vehicle.r / vehicle.jw
+        self.b2 = vehicle.r * vehicle.r / (2.0 * vehicle.jw)
+        self.inv_b3 = 1.0 / b3
+        # g2 = Tw r / Jw = b3 Tw0 tanh(vt / 0.1)
+        self.friction_rate = b3 * vehicle.tw0
+        # Eq. 4 and 5 share one form, T = (c_a x1dot + g2 + b2 H) / b3 - c_s kbar sat(S/Phi):
+        # drive c_a = 1/(1 - i_d), c_s = 1/((1 - i_d) b3); brake c_a = 1 + i_d, c_s = 1/b3.
+        self.accel_gain = _plain(xp.where(braking, 1.0 + i_d, 1.0 / (1.0 - i_d)))
+        self.switch_gain = _plain(xp.where(braking, 1.0 / b3, 1.0 / ((1.0 - i_d) * b3)))
+        self.lam = params.lam
+        self.eta = params.eta
+        # Exact step of Phi' = eta - lam Phi over one period: Phi <- steady + (Phi - steady)
+        # decay + ramp, with steady = eta/lam, decay = exp(-lam T), ramp = 0 for lam > 0, and
+        # steady = 0, decay = 1, ramp = eta T (Phi' = eta) for lam = 0.
+        lam = params.lam
+        layered = lam > 0.0
+        self.layer_steady = _plain(xp.where(layered, params.eta / xp.where(layered, lam, 1.0),
+                                            0.0))
+        self.layer_decay = _plain(xp.where(layered, per_element(math.exp, -lam * period), 1.0))
+        self.layer_ramp = _plain(xp.where(layered, 0.0, params.eta * period))
+        # Driver bounds: drive 0 <= T <= T_driver, brake T_driver <= T <= 0.
+        self.lower = _plain(xp.where(braking, driver_torque, 0.0))
+        self.upper = _plain(xp.where(braking, 0.0, driver_torque))
+        # Below this estimated ground speed a braking driver's demand passes through (-inf:
+        # never, for a driving run).
+        self.release_speed = _plain(xp.where(braking, params.brake_release_speed, -math.inf))
+        # Every run driving with the controller on: the driver never takes over.
+        self.always_active = (self.enabled is True
+                              and not isinstance(self.release_speed, np.ndarray)
+                              and self.release_speed == -math.inf)
+
+
+def _plain(x: Any) -> Any:
+    """A 0-d array (what numpy's where gives for equal runs) as a Python number: cheaper."""
+    if isinstance(x, np.ndarray) and x.ndim == 0:
+        return x.item()
+    return x
+
+
+def advance_layer(phi: Number, law: ControlLaw) -> Number:
+    """The boundary-layer thickness one control period later (m/s)."""
+    steady = law.layer_steady
+    return steady + (phi - steady) * law.layer_decay + law.layer_ramp
+
+
+def control_torque(est: Estimate, phi: Number, law: ControlLaw) -> tuple[Number, Number]:
+    """The unlimited STCTV torque (N m) and the sliding surface S (m/s) for an estimate.
+
+    Parameters
+    ----------
+    est : Estimate
+    phi : float or ndarray
+        Boundary-layer thickness (m/s).
+    law : ControlLaw
+    """
+    if est.denominator is None:
+        s = sliding_surface(est.slip, law.slip_target, est.va, est.vt)
+    else:  # eq. 1 with the estimator's max(|va|, |vt|, v_floor)
+        s = (est.slip - law.slip_target) * est.denominator
+    g2 = law.friction_rate * law.terrain.rest_fade(est.vt)
+    if law.boundary_layer:
+        kbar = law.lam * phi  # = eta - Phi'
+        # A layer of zero thickness switches nothing (kbar = 0 there).
+        if isinstance(phi, np.ndarray):  # a batch whose runs differ in eta, lam or phi0
+            gain = law.switch_gain * kbar
+            if _min_of(phi, axis=None) > 0.0:
+                switching = gain * saturation(s / phi)
+            else:
+                inside = phi > 0.0
+                switching = np.where(inside, gain * saturation(s / np.where(inside, phi, 1.0)),
+                                     0.0)
+        elif phi > 0.0:
+            switching = (law.switch_gain * kbar) * saturation(s / phi)
+        else:
+            switching = 0.0
+    else:
+        switching = (law.switch_gain * law.eta) * law.xp.sign(s)
+    equivalent = (law.accel_gain * est.accel + g2 + law.b2 * est.traction) * law.inv_b3
+    # switching is already in torque units: c_s kbar sat(S/Phi) (or c_s eta sgn S).
+    return equivalent - switching, s
+
+
+def traction_control_active(va: Number, law: ControlLaw) -> Any:
+    """Whether the controller, rather than the driver, sets the torque (bool, per run).
+
+    Off when disabled, and in braking below ``brake_release_speed`` of estimated ground speed.
+    """
+    if law.always_active:
+        return True
+    return law.enabled & (va >= law.release_speed)
+
+
+def bound_torque(torque: Number, va: Number, law: ControlLaw, active: Any = None) -> Number:
+    """The command after the driver's bounds, the brake release and the on/off switch (N m).
+
+    ``active`` is :func:`traction_control_active` if already known.
+    """
+    xp = law.xp
+    torque = xp.maximum(xp.minimum(torque, law.upper), law.lower)
+    if active is None:
+        active = traction_control_active(va, law)
+    if active is True:
+        return torque
+    return xp.where(active, torque, law.driver)
 
 
 @dataclass(frozen=True)
@@ -86,63 +240,24 @@ class StctvController:
     def __init__(self, scenario: Scenario, boundary_layer: bool = True) -> None:
         p = scenario.controller
         v = scenario.vehicle
-        self._params = p
-        self._vehicle = v
-        self._driver = scenario.driver.torque
-        self._braking = scenario.driver.torque < 0.0
-        self._period = scenario.run.control_period
-        self._boundary_layer = boundary_layer
+        period = scenario.run.control_period
         self.slip_target = resolve_slip_target(p, v, scenario.terrain, scenario.driver.torque)
-        self._b2 = v.r * v.r / (2.0 * v.jw)
-        self._b3 = v.r / v.jw
-        self._phi = p.phi0
-        # Exact step of Phi' = eta - lam Phi over one control period.
-        self._phi_decay = math.exp(-p.lam * self._period)
         self.estimator = StateEstimator(
-            p.estimator, scenario.sensors, v, scenario.terrain, self._period, scenario.initial.va
+            p.estimator, scenario.sensors, v, scenario.terrain, period, scenario.initial.va
         )
-
-    def _advance_layer(self) -> None:
-        p = self._params
-        if p.lam > 0.0:
-            steady = p.eta / p.lam
-            self._phi = steady + (self._phi - steady) * self._phi_decay
-        else:
-            self._phi += p.eta * self._period
+        self._law = ControlLaw(p, v, self.estimator.terrain, scenario.driver.torque,
+                               self.slip_target, period, boundary_layer)
+        self._phi = p.phi0
 
     def law(self, est: Estimate) -> tuple[float, float]:
         """The unlimited STCTV torque (N m) and the surface S (m/s) for an estimate."""
-        p = self._params
-        i_d = self.slip_target
-        s = sliding_surface(est.slip, i_d, est.va, est.vt)
-        g2 = sprocket_friction(est.vt, self._vehicle) * self._b3
-        if self._boundary_layer:
-            kbar = p.lam * self._phi  # = eta - Phi'
-            switching = kbar * (saturation(s / self._phi) if self._phi > 0.0 else 0.0)
-        else:
-            switching = p.eta * (1.0 if s > 0.0 else -1.0 if s < 0.0 else 0.0)
-        b3 = self._b3
-        if self._braking:
-            equivalent = ((1.0 + i_d) * est.accel + g2 + self._b2 * est.traction) / b3
-            return equivalent - switching / b3, s
-        equivalent = (est.accel / (1.0 - i_d) + g2 + self._b2 * est.traction) / b3
-        return equivalent - switching / ((1.0 - i_d) * b3), s
+        return control_torque(est, self._phi, self._law)
 
     def update(self, meas: Measurements) -> ControlOutput:
         """One control tick: estimate, apply the law, bound it by the driver's demand."""
-        p = self._params
         est = self.estimator.update(meas)
-        torque, s = self.law(est)
         phi = self._phi
-        self._advance_layer()
-        driver = self._driver
-        if not p.enabled:
-            torque = driver
-        elif self._braking:
-            if est.va < p.brake_release_speed:
-                torque = driver
-            else:
-                torque = min(max(torque, driver), 0.0)
-        else:
-            torque = max(min(torque, driver), 0.0)
+        torque, s = control_torque(est, phi, self._law)
+        self._phi = advance_layer(phi, self._law)
+        torque = bound_torque(torque, est.va, self._law)
         return ControlOutput(torque_cmd=torque, s=s, phi=phi, estimate=est)

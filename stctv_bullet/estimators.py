@@ -9,16 +9,23 @@ acceleration or calculated with equation (7) in [1]"). Two estimators are offere
     offset as :class:`GroundSpeedFilter` estimates it.
 ``"model"``
     ``H = H(i_meas, M g)`` from the terrain model, ``x1dot = (H - R(va_meas)) / M``.
+
+The estimators are plain functions (:func:`filter_gains`, :func:`ground_speed_step`,
+:func:`estimate_state`) on floats (one run) or arrays (a batch of runs, where the method may
+differ from run to run); :class:`GroundSpeedFilter` and :class:`StateEstimator` hold one run's
+state and call them.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from .params import SensorParams, TerrainParams, VehicleParams
 from .sensors import Measurements
-from .terrain import motion_resistance, slip_ratio, tractive_force
+from .terrain import Number, TerrainModel, _any, _ops
 
 ESTIMATORS = ("acceleration", "model")
 
@@ -37,6 +44,75 @@ class Estimate:
     accel: float
     #: Total traction H (N).
     traction: float
+    #: The speed the slip is referred to, ``max(|va|, |vt|, v_floor)`` (m/s); None: not kept.
+    denominator: float | None = None
+
+
+def filter_gains(time_constant: Number, period: float, xp: Any) -> tuple[Number, Number]:
+    """The gains of :class:`GroundSpeedFilter`: speed ``min(2 w T, 1)``, offset ``w^2 T``.
+
+    ``w = 1 / tau``; ``tau = 0`` follows the radar whenever it reads (gains 1 and 0).
+
+    Parameters
+    ----------
+    time_constant : float or ndarray
+        tau (s), >= 0.
+    period : float
+        Control period T (s).
+    xp : module or class
+        numpy or the float namespace.
+    """
+    if xp is not np:
+        if time_constant > 0.0:
+            bandwidth = 1.0 / time_constant
+            return xp.minimum(2.0 * bandwidth * period, 1.0), bandwidth * bandwidth * period
+        return 1.0, 0.0
+    positive = np.asarray(time_constant) > 0.0
+    bandwidth = 1.0 / np.where(positive, time_constant, 1.0)
+    return (np.where(positive, np.minimum(2.0 * bandwidth * period, 1.0), 1.0),
+            np.where(positive, bandwidth * bandwidth * period, 0.0))
+
+
+def ground_speed_step(
+    speed: Number, offset: Number, last_accel: Number | None, ground_speed: Number,
+    accel: Number, gains: tuple[Number, Number], period: float, xp: Any,
+) -> tuple[Number, Number]:
+    """One tick of the radar-accelerometer fusion: the new speed (m/s) and offset (m/s^2).
+
+    The accelerometer less its offset is integrated by the trapezoid rule from the last
+    reading; the radar's innovation ``e = radar - predicted`` (none when the radar reads NaN)
+    corrects the speed by ``k_v e`` and the offset by ``-k_o e``; the speed never goes below 0.
+
+    Parameters
+    ----------
+    speed, offset : float or ndarray
+        Estimates so far (m/s, m/s^2).
+    last_accel : float, ndarray or None
+        The last tick's accelerometer reading; None at the first tick (nothing to integrate).
+    ground_speed : float or ndarray
+        Radar reading (m/s), NaN when none.
+    accel : float or ndarray
+        Accelerometer reading (m/s^2).
+    gains : tuple
+        :func:`filter_gains`.
+    period : float
+        Control period (s).
+    xp : module or class
+        numpy or the float namespace.
+    """
+    speed_gain, offset_gain = gains
+    if last_accel is None:
+        predicted = speed
+    else:
+        predicted = speed + (0.5 * (last_accel + accel) - offset) * period
+    innovation = ground_speed - predicted
+    corrected = predicted + speed_gain * innovation
+    new_offset = offset - offset_gain * innovation
+    no_reading = xp.isnan(ground_speed)
+    if _any(no_reading):  # on arrays, most ticks have a reading for every run: skip the where
+        corrected = xp.where(no_reading, predicted, corrected)
+        new_offset = xp.where(no_reading, offset, new_offset)
+    return xp.maximum(corrected, 0.0), new_offset
 
 
 class GroundSpeedFilter:
@@ -55,42 +131,89 @@ class GroundSpeedFilter:
     While the radar has no reading (its dead band at low speed) the accelerometer alone carries
     the speed, with the last offset; the speed never goes below zero (forward motion only).
 
+    The parameters and readings may be floats (one run) or arrays of one value per run.
+
     Parameters
     ----------
-    time_constant : float
+    time_constant : float or ndarray
         tau (s): the filter's response time; 0 follows the radar whenever it reads.
     period : float
         Control period T (s).
-    initial_speed : float
+    initial_speed : float or ndarray
         Speed at t = 0 (m/s), known from the scenario's start.
     """
 
-    def __init__(self, time_constant: float, period: float, initial_speed: float) -> None:
-        if time_constant > 0.0:
-            bandwidth = 1.0 / time_constant
-            self._speed_gain = min(2.0 * bandwidth * period, 1.0)
-            self._offset_gain = bandwidth * bandwidth * period
-        else:
-            self._speed_gain, self._offset_gain = 1.0, 0.0
+    def __init__(self, time_constant: Number, period: float, initial_speed: Number) -> None:
+        self._xp = _ops(time_constant, initial_speed)
+        self._gains = filter_gains(time_constant, period, self._xp)
         self._period = period
+        #: Estimated ground speed (m/s).
         self.speed = initial_speed
         #: Estimated accelerometer offset (m/s^2).
-        self.offset = 0.0
-        self._last_accel: float | None = None
+        self.offset: Number = 0.0
+        self._last_accel: Number | None = None
 
-    def update(self, ground_speed: float, accel: float) -> float:
+    def update(self, ground_speed: Number, accel: Number) -> Number:
         """Fold in one tick's radar reading (NaN when none) and acceleration; return va (m/s)."""
-        if self._last_accel is None:
-            predicted = self.speed
-        else:
-            predicted = self.speed + (0.5 * (self._last_accel + accel) - self.offset) * self._period
+        xp = self._xp
+        if xp is not np and isinstance(ground_speed, np.ndarray):
+            xp = self._xp = np  # a batch whose runs share the filter's parameters
+        self.speed, self.offset = ground_speed_step(
+            self.speed, self.offset, self._last_accel, ground_speed, accel, self._gains,
+            self._period, xp)
         self._last_accel = accel
-        if not math.isnan(ground_speed):
-            innovation = ground_speed - predicted
-            predicted += self._speed_gain * innovation
-            self.offset -= self._offset_gain * innovation
-        self.speed = max(predicted, 0.0)
         return self.speed
+
+
+def _from_accelerometer(accel: Number, resistance: Number,
+                        mass: Number) -> tuple[Number, Number]:
+    # "acceleration": x1dot = a_meas, H = M a_meas + R(va).
+    return accel, mass * accel + resistance
+
+
+def _from_terrain_model(slip: Number, resistance: Number, terrain: TerrainModel,
+                        mass: Number) -> tuple[Number, Number]:
+    # "model": H = H(i_meas, M g), x1dot = (H - R(va)) / M.
+    traction = terrain.traction(slip)
+    return (traction - resistance) / mass, traction
+
+
+def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: Number,
+                   radius: Number, mass: Number, terrain: TerrainModel,
+                   use_model: Any) -> Estimate:
+    """The controller's estimate from the ground speed, the encoders and the accelerometer.
+
+    Parameters
+    ----------
+    va : float or ndarray
+        Ground speed as estimated (m/s).
+    omega_left, omega_right : float or ndarray
+        Encoder speeds (rad/s).
+    accel : float or ndarray
+        Accelerometer reading less its estimated offset (m/s^2); only the "acceleration"
+        estimator uses it.
+    radius, mass : float or ndarray
+        Sprocket radius (m) and vehicle mass (kg) of the controller's model.
+    terrain : TerrainModel
+        The controller's model of the snow under the vehicle.
+    use_model : bool or ndarray of bool
+        True for the ``"model"`` estimator, False for ``"acceleration"``; per run in a batch.
+    """
+    vt = (omega_left + omega_right) * (0.5 * radius)
+    abs_va = terrain.xp.abs(va)
+    slip, denominator = terrain.slip_and_denominator(va, vt, abs_va)
+    resistance = terrain.resistance(va, abs_va)
+    if use_model is True:
+        x1dot, traction = _from_terrain_model(slip, resistance, terrain, mass)
+    elif use_model is False:
+        x1dot, traction = _from_accelerometer(accel, resistance, mass)
+    else:  # a batch mixing both estimators: each run takes its own
+        x1dot_m, traction_m = _from_terrain_model(slip, resistance, terrain, mass)
+        x1dot_a, traction_a = _from_accelerometer(accel, resistance, mass)
+        x1dot = np.where(use_model, x1dot_m, x1dot_a)
+        traction = np.where(use_model, traction_m, traction_a)
+    return Estimate(va=va, vt=vt, slip=slip, accel=x1dot, traction=traction,
+                    denominator=denominator)
 
 
 class StateEstimator:
@@ -122,28 +245,25 @@ class StateEstimator:
     ) -> None:
         if method not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, not {method!r}")
-        self._method = method
-        self._vehicle = vehicle
-        self._terrain = terrain
-        self._weight = vehicle.weight
+        self._use_model = method == "model"
+        self._radius = vehicle.r
+        self._mass = vehicle.mass
+        self._terrain = TerrainModel(vehicle, terrain)
         # Ideal sensors read the radar exactly: the filter then only estimates the offset
         # (a pitching hull's gravity component is in an ideal accelerometer's reading too).
         self._ideal = sensors.ideal
         self._filter = GroundSpeedFilter(sensors.speed_filter_time, period, initial_speed)
 
+    @property
+    def terrain(self) -> TerrainModel:
+        """The estimator's terrain model (shared with the controller's law)."""
+        return self._terrain
+
     def update(self, meas: Measurements) -> Estimate:
         """Estimate the state from one tick's measurements."""
-        v = self._vehicle
-        va = self._filter.update(meas.ground_speed, meas.accel)
+        f = self._filter
+        va = f.update(meas.ground_speed, meas.accel)
         if self._ideal:
             va = meas.ground_speed
-        vt = 0.5 * (meas.omega_left + meas.omega_right) * v.r
-        slip = slip_ratio(va, vt)
-        resistance = motion_resistance(va, v, self._terrain, self._weight)
-        if self._method == "acceleration":
-            accel = meas.accel - self._filter.offset
-            traction = v.mass * accel + resistance
-        else:
-            traction = tractive_force(slip, self._weight, v, self._terrain)
-            accel = (traction - resistance) / v.mass
-        return Estimate(va=va, vt=vt, slip=slip, accel=accel, traction=traction)
+        return estimate_state(va, meas.omega_left, meas.omega_right, meas.accel - f.offset,
+                              self._radius, self._mass, self._terrain, self._use_model)

@@ -133,8 +133,19 @@ class TerrainParams:
 
     @property
     def tan_phi(self) -> float:
-        """tan of the shearing angle (-)."""
-        return math.tan(math.radians(self.phi_deg))
+        """tan of the shearing angle (-).
+
+        Also for a batch's "array dataclass" (``phi_deg`` an array of one angle per run): the
+        same ``math`` functions then run per element, so each run gets the very value it gets
+        alone (numpy's vectorised ``tan`` may differ in the last bit).
+        """
+        phi_deg = self.phi_deg
+        if hasattr(phi_deg, "shape"):
+            import numpy as np
+
+            values = [math.tan(math.radians(p)) for p in np.ravel(phi_deg).tolist()]
+            return np.array(values, dtype=float).reshape(np.shape(phi_deg))
+        return math.tan(math.radians(phi_deg))
 
 
 #: Named terrain presets. ``snow_literature`` keeps the snow of ``frozen_snow`` but with the

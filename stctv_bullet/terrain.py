@@ -4,7 +4,19 @@ This module is the only place the terrain physics lives. Both plants (the paper'
 model and the PyBullet multibody) and the controller's model-based estimator call it.
 
 Every function accepts Python floats (fast scalar path, for one run) or numpy arrays (batch runs
-over many parameter sets) and returns the same kind.
+over many parameter sets, :mod:`stctv_bullet.batch`) and returns the same kind. Parameters may be
+"array dataclasses" too: a :class:`~stctv_bullet.params.TerrainParams` or
+:class:`~stctv_bullet.params.VehicleParams` whose fields hold one value per run, built with
+``dataclasses.replace(VehicleParams(), mass=np.array([...]))``. The functions then do the same
+arithmetic on the arrays as on floats; the few transcendental functions of *parameters*
+(``pow`` in the Bekker sinkage, ``tan`` of the shearing angle) are applied element by element
+with the scalar function (:func:`per_element`), so that each run of a batch starts from the very
+same constants as the run on its own.
+
+:class:`TerrainModel` holds what does not depend on the state (traction strength, compaction
+resistance, ...) for one vehicle on one snow; the plants and the estimator evaluate the forces
+through it once per step without recomputing those terms. The public functions below compute
+the same terms on the fly and call the same kernels, so there is one copy of each formula.
 
 References: PHYSICS sections 1-3 (``shared/spec/PHYSICS.md``); J. Y. Wong, *Theory of Ground
 Vehicles*, ch. 2 (shear law, Bekker sinkage) and ch. 6 (internal resistance of tracks).
@@ -12,8 +24,9 @@ Vehicles*, ch. 2 (shear law, Bekker sinkage) and ch. 6 (internal resistance of t
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any, TypeVar
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 
@@ -32,15 +45,75 @@ Number = TypeVar("Number", float, np.ndarray)
 _SERIES_LIMIT = 1e-3
 
 
-class _ScalarOps:
-    """The subset of numpy's namespace used here, on Python floats (20x faster than numpy)."""
+def _max2(a: float, b: float) -> float:
+    # The builtin max() takes ~250 ns for two floats (it handles iterables and key=); this
+    # takes ~80 ns and returns the same (the first argument unless the second is larger).
+    return b if b > a else a
 
-    exp = staticmethod(math.exp)
-    expm1 = staticmethod(math.expm1)
-    tanh = staticmethod(math.tanh)
+
+def _min2(a: float, b: float) -> float:
+    return b if b < a else a
+
+
+#: |x| from which tanh(x) is exactly +-1 in double precision, in numpy and in the math library
+#: alike (both already from 19.1: checked in tests/test_batch.py).
+_TANH_SATURATED = 20.0
+
+#: x below which expm1(x) is exactly -1 in double precision (both from -37.5).
+_EXPM1_SATURATED = -40.0
+
+_np_tanh = np.tanh
+_np_expm1 = np.expm1
+_np_exp = np.exp
+
+
+def _tanh(x: float) -> float:
+    # numpy's tanh, not math.tanh: on arrays numpy uses its vectorised (SIMD) kernel, which may
+    # differ from the math library in the last bit, and a batch run must reproduce the single
+    # run bit for bit (a 1-ulp difference can grow without bound in a chattering closed loop).
+    # numpy's scalar call runs the same kernel (~0.25 us); where tanh is saturated, skip it.
+    if x >= _TANH_SATURATED:
+        return 1.0
+    if x <= -_TANH_SATURATED:
+        return -1.0
+    return float(_np_tanh(x))
+
+
+def _expm1(x: float) -> float:
+    # numpy's, for the reason given in _tanh.
+    if x <= _EXPM1_SATURATED:
+        return -1.0
+    return float(_np_expm1(x))
+
+
+def _exp(x: float) -> float:
+    # numpy's, for the reason given in _tanh.
+    return float(_np_exp(x))
+
+
+class _ScalarOps:
+    """The subset of numpy's namespace used here, on Python floats (20x faster than numpy).
+
+    Arithmetic, comparisons, floor and ceil give the same results on floats as numpy on
+    arrays. The transcendental functions of the state (tanh, expm1, exp) are numpy's own, so
+    that they do too (the math module's may differ from numpy's vectorised ones in the last
+    bit); those of parameters, evaluated once per run, use the math module through
+    :func:`per_element` on both paths.
+    """
+
+    exp = staticmethod(_exp)
+    expm1 = staticmethod(_expm1)
+    copysign = staticmethod(math.copysign)
+    tanh = staticmethod(_tanh)
     abs = staticmethod(abs)
-    minimum = staticmethod(min)
-    maximum = staticmethod(max)
+    minimum = staticmethod(_min2)
+    maximum = staticmethod(_max2)
+    floor = staticmethod(math.floor)
+    ceil = staticmethod(math.ceil)
+    isnan = staticmethod(math.isnan)
+    isfinite = staticmethod(math.isfinite)
+    nan = math.nan
+    inf = math.inf
 
     @staticmethod
     def where(condition: bool, a: float, b: float) -> float:
@@ -50,13 +123,223 @@ class _ScalarOps:
     def sign(x: float) -> float:
         return float((x > 0.0) - (x < 0.0))
 
+    @staticmethod
+    def any(condition: bool) -> bool:
+        return bool(condition)
+
+    @staticmethod
+    def all(condition: bool) -> bool:
+        return bool(condition)
+
+
+# Reductions called as ufunc methods: ndarray.min() and friends go through Python wrappers
+# (numpy/_core/_methods.py), np.any even through two; in a batch's loop those add up.
+_min_of = np.minimum.reduce
+_max_of = np.maximum.reduce
+_or_of = np.logical_or.reduce
+_and_of = np.logical_and.reduce
+_sum_of = np.add.reduce
+
+
+def _any(condition: Any) -> bool:
+    """Whether a bool, or any element of a bool array, is true."""
+    if isinstance(condition, np.ndarray):
+        return bool(_or_of(condition, axis=None))
+    return bool(condition)
+
 
 def _ops(*values: Any) -> Any:
     """numpy for arrays, :class:`_ScalarOps` for plain numbers."""
-    for v in values:  # a plain loop: this runs a million times a run
+    for v in values:  # a plain loop: a generator in any() costs twice as much per call
         if isinstance(v, np.ndarray):
             return np
     return _ScalarOps
+
+
+def ops_for(*values: Any) -> Any:
+    """The namespace of operations for some values: numpy if one is an array, else floats.
+
+    Parameters
+    ----------
+    *values
+        Numbers, arrays, or dataclass instances (their fields are looked at: an "array
+        dataclass" of per-run parameters makes the computation an array one).
+
+    Returns
+    -------
+    module or class
+        ``numpy``, or :class:`_ScalarOps` (math-module functions with numpy's names).
+    """
+    for v in values:
+        if isinstance(v, np.ndarray):
+            return np
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            if any(isinstance(x, np.ndarray) for x in vars(v).values()):
+                return np
+    return _ScalarOps
+
+
+def per_element(fn: Callable[..., float], *args: Any) -> Any:
+    """``fn(*args)`` on floats, or the same scalar ``fn`` on each element of broadcast arrays.
+
+    For transcendental functions of parameters, evaluated once per run: numpy's vectorised
+    ``power``/``tan`` may differ from the math library's in the last bit, and a batch run must
+    start from exactly the constants of the single run it stands for.
+    """
+    if not any(isinstance(a, np.ndarray) for a in args):
+        return fn(*args)
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in args))
+    flat = [a.ravel().tolist() for a in arrays]
+    return np.array([fn(*xs) for xs in zip(*flat)], dtype=float).reshape(arrays[0].shape)
+
+
+# ------------------------------------------------------------------------------------------
+# Kernels: the formulas, on floats or arrays, with the namespace ``xp`` given by the caller.
+# ------------------------------------------------------------------------------------------
+
+
+def _denominator(abs_va: Number, abs_vt: Number, xp: Any) -> Number:
+    # max(|va|, |vt|, v_floor), from the magnitudes (the resistance needs |va| too).
+    return xp.maximum(xp.maximum(abs_va, abs_vt), SLIP_SPEED_FLOOR)
+
+
+def _slip(va: Number, vt: Number, xp: Any) -> Number:
+    return (vt - va) / _denominator(xp.abs(va), xp.abs(vt), xp)
+
+
+#: 1 / REST_SMOOTHING_SPEED (1/(m/s)); a product is cheaper than a quotient on arrays.
+_REST_FADE_GAIN = 1.0 / REST_SMOOTHING_SPEED
+
+
+#: From this speed (m/s) on, tanh(v / 0.1) is exactly 1 (v / 0.1 >= 20 > 19.1).
+_FADE_SATURATED_SPEED = _TANH_SATURATED / _REST_FADE_GAIN
+
+
+def _rest_fade(v: Number, xp: Any) -> Number:
+    """``tanh(v / 0.1)``: the factor that makes resistances and friction vanish at rest."""
+    if isinstance(v, np.ndarray) and _min_of(v, axis=None) >= _FADE_SATURATED_SPEED:
+        # Every run at speed: the factor is exactly 1 (a float, which numpy broadcasts); the
+        # same value as np.tanh gives, for two fewer array operations.
+        return 1.0
+    return xp.tanh(v * _REST_FADE_GAIN)
+
+
+def _hump_half(kr: Number) -> Number:
+    """``a e / 2`` (-), the factor of the second term of the shear integral."""
+    return 0.5 * math.e * hump_coefficient(kr)
+
+
+def _series_over_u(u: Number, hump_half: Number) -> Number:
+    # Taylor series of [u + expm1(-u)] / u^2 (= 1/2 - u/6 + u^2/24) and of
+    # (1 - e^-u)^2 / u^2 (= 1 - u + 7 u^2/12), the two terms of the shear integral over u^2.
+    u2 = u * u
+    return (0.5 - u / 6.0 + u2 / 24.0) + hump_half * (1.0 - u + 7.0 * u2 / 12.0)
+
+
+def _closed_integral(u: Number, hump_half: Number, xp: Any) -> Number:
+    # int_0^u (1 + a e exp(-s)) (1 - exp(-s)) ds = u - (1 - e^-u) + a e (1 - e^-u)^2 / 2:
+    # one expm1 instead of two, and the second term has no cancellation.
+    e1 = xp.expm1(-u)
+    return u + e1 + hump_half * e1 * e1
+
+
+def _shear_integral(u: Number, kr: Number, hump_half: Number, xp: Any) -> Number:
+    """``int_0^u tau(Kw s)/tau_max ds`` (dimensionless), accurate down to u = 0.
+
+    ``Kr [u + expm1(-u) + a e expm1(-u)^2 / 2]``; the first bracket cancels to ``u^2/2`` for
+    small u, where the Taylor series is used instead.
+    """
+    if xp is _ScalarOps:
+        if u < _SERIES_LIMIT:
+            return kr * (u * u * _series_over_u(u, hump_half))
+        return kr * _closed_integral(u, hump_half, xp)
+    small = np.less(u, _SERIES_LIMIT)
+    if not _or_of(small, axis=None):
+        # The usual case away from rest: skip the series (same values as the where below).
+        return kr * _closed_integral(u, hump_half, xp)
+    return kr * np.where(small, u * u * _series_over_u(u, hump_half),
+                         _closed_integral(np.maximum(u, _SERIES_LIMIT), hump_half, xp))
+
+
+def _mean_shear(minus_u: Number, hump_half: Number, xp: Any) -> Number:
+    """``(1/u) int_0^u tau(Kw s)/(Kr tau_max) ds`` (-): the mean shear fraction, 0 at u = 0.
+
+    Takes ``-u`` (what expm1 needs; one negation less per call on arrays). The closed form
+    divided by u is ``1 - [expm1(-u) + (a e / 2) expm1(-u)^2] / (-u)``; the series is used
+    below :data:`_SERIES_LIMIT`.
+    """
+    if xp is _ScalarOps:
+        if minus_u > -_SERIES_LIMIT:
+            return -minus_u * _series_over_u(-minus_u, hump_half)
+        return _closed_mean(minus_u, hump_half, xp)
+    if not _max_of(minus_u, axis=None) > -_SERIES_LIMIT:
+        # The usual case away from rest: skip the series (same values as the where below).
+        return _closed_mean(minus_u, hump_half, xp)
+    u = -minus_u
+    return np.where(minus_u > -_SERIES_LIMIT, u * _series_over_u(u, hump_half),
+                    _closed_mean(np.minimum(minus_u, -_SERIES_LIMIT), hump_half, xp))
+
+
+def _closed_mean(minus_u: Number, hump_half: Number, xp: Any) -> Number:
+    # [u + e1 + h e1^2] / u with e1 = expm1(-u), as 1 - (e1 + h e1^2) / (-u).
+    e1 = xp.expm1(minus_u)
+    return 1.0 - (e1 + hump_half * e1 * e1) / minus_u
+
+
+def _traction(slip: Number, peak_force: Number, minus_u_per_slip: Number, hump_half: Number,
+              xp: Any) -> Number:
+    # H = sign(i) Kr (A c + W tan phi) * mean shear fraction at u = |i| L / Kw.
+    return xp.copysign(peak_force * _mean_shear(xp.abs(slip) * minus_u_per_slip, hump_half, xp),
+                       slip)
+
+
+def _internal_coefficients(tonnes: Number) -> tuple[Number, Number]:
+    """Wong's running-gear resistance ``m_t (222 + 3 V[km/h])`` as ``c0 + c1 |va|`` (N, N s/m)."""
+    return tonnes * 222.0, tonnes * (3.0 * 3.6)
+
+
+def _rolling(abs_va: Number, at_rest: Number, per_speed: Number) -> Number:
+    return at_rest + per_speed * abs_va
+
+
+def _aerodynamic(va: Number, abs_va: Number, drag_coefficient: Number) -> Number:
+    return drag_coefficient * va * abs_va
+
+
+def _resistance(va: Number, abs_va: Number, at_rest: Number, per_speed: Number,
+                drag_coefficient: Number, xp: Any) -> Number:
+    # R = (Rc + Rr(va)) tanh(va / 0.1) + Rd(va), with Rc + Rr = at_rest + per_speed |va|.
+    rolling = _rolling(abs_va, at_rest, per_speed)
+    fade = _rest_fade(va, xp)
+    if type(fade) is not float or fade != 1.0:  # x * 1.0 is x: skip it where it is all 1
+        rolling = rolling * fade
+    return rolling + _aerodynamic(va, abs_va, drag_coefficient)
+
+
+def _resistance_terms(weight: Any, vehicle: VehicleParams,
+                      terrain: TerrainParams) -> tuple[Any, Any, Any]:
+    """State-independent terms of R(va): ``(Rc + 222 m_t, 3 * 3.6 m_t, 0.5 rho Cd A)``."""
+    c0, c1 = _internal_coefficients(vehicle.mass / 1000.0)
+    return compaction_resistance(weight, vehicle, terrain) + c0, c1, _drag_coefficient(vehicle)
+
+
+def _traction_terms(weight: Any, vehicle: VehicleParams,
+                    terrain: TerrainParams) -> tuple[Any, Any, Any]:
+    """State-independent terms of H(i): ``(Kr (A c + W tan phi), -L/Kw, a e / 2)``."""
+    length = vehicle.track_length
+    area = 2.0 * vehicle.track_width * length
+    strength = area * terrain.c + weight * terrain.tan_phi
+    return terrain.kr * strength, -(length / terrain.kw), _hump_half(terrain.kr)
+
+
+def _drag_coefficient(vehicle: VehicleParams) -> Any:
+    """``0.5 rho Cd A`` (kg/m)."""
+    return 0.5 * AIR_DENSITY * vehicle.cd * vehicle.frontal_area
+
+
+# ------------------------------------------------------------------------------------------
+# Public functions
+# ------------------------------------------------------------------------------------------
 
 
 def slip_ratio(va: Number, vt: Number) -> Number:
@@ -72,20 +355,19 @@ def slip_ratio(va: Number, vt: Number) -> Number:
     vt : float or ndarray
         Theoretical (track) speed r omega (m/s).
     """
-    xp = _ops(va, vt)
-    return (vt - va) / xp.maximum(xp.maximum(xp.abs(va), xp.abs(vt)), SLIP_SPEED_FLOOR)
+    return _slip(va, vt, _ops(va, vt))
 
 
 def slip_denominator(va: Number, vt: Number) -> Number:
     """``max(|va|, |vt|, v_floor)`` (m/s): the speed the slip is referred to."""
     xp = _ops(va, vt)
-    return xp.maximum(xp.maximum(xp.abs(va), xp.abs(vt)), SLIP_SPEED_FLOOR)
+    return _denominator(xp.abs(va), xp.abs(vt), xp)
 
 
 _ONE_MINUS_INV_E = 1.0 - math.exp(-1.0)
 
 
-def hump_coefficient(kr: float) -> float:
+def hump_coefficient(kr: Number) -> Number:
     """``a = 1/(Kr (1 - 1/e)) - 1`` of Wong's hump shear law (-)."""
     return 1.0 / (kr * _ONE_MINUS_INV_E) - 1.0
 
@@ -104,36 +386,10 @@ def shear_stress(j: Number, tau_max: Number, terrain: TerrainParams) -> Number:
         Peak shear strength ``c + p tan(phi)`` (Pa).
     terrain : TerrainParams
     """
-    xp = _ops(j, tau_max)
+    xp = _ops(j, tau_max, terrain.kw, terrain.kr)
     a = hump_coefficient(terrain.kr)
     decay = xp.exp(-j / terrain.kw)
     return tau_max * terrain.kr * (1.0 + a * math.e * decay) * (1.0 - decay)
-
-
-def _shear_integral_closed(u: Number, a_e: float, expm1: Any) -> Number:
-    """``u + expm1(-u) + a e (expm1(-2u)/2 - expm1(-u))``: exact, but cancels for small u."""
-    return u + expm1(-u) + a_e * (expm1(-2.0 * u) / 2.0 - expm1(-u))
-
-
-def _shear_integral_series(u: Number, a_e: float) -> Number:
-    """Taylor series of :func:`_shear_integral_closed` to u^4 (truncation ~u^5)."""
-    u2 = u * u
-    return u2 * ((0.5 - u / 6.0 + u2 / 24.0) + a_e * (0.5 - u / 2.0 + 7.0 * u2 / 24.0))
-
-
-def _shear_integral(u: Number, kr: float) -> Number:
-    """``int_0^u tau(Kw s)/tau_max ds`` (dimensionless), accurate down to u = 0.
-
-    Closed form ``Kr [u + expm1(-u) + a e (-expm1(-u) + expm1(-2u)/2)]``; its two brackets
-    cancel to ``u^2/2`` for small u, where the Taylor series is used instead.
-    """
-    a_e = hump_coefficient(kr) * math.e
-    if not isinstance(u, np.ndarray):  # the scalar path runs a million times a run
-        if u < _SERIES_LIMIT:
-            return kr * _shear_integral_series(u, a_e)
-        return kr * _shear_integral_closed(u, a_e, math.expm1)
-    closed = _shear_integral_closed(np.maximum(u, _SERIES_LIMIT), a_e, np.expm1)
-    return kr * np.where(u < _SERIES_LIMIT, _shear_integral_series(u, a_e), closed)
 
 
 def tractive_force(
@@ -154,14 +410,8 @@ def tractive_force(
         Supplies the contact length L and track width b.
     terrain : TerrainParams
     """
-    xp = _ops(slip, weight)
-    length = vehicle.track_length
-    area = 2.0 * vehicle.track_width * length
-    strength = area * terrain.c + weight * terrain.tan_phi
-    u = xp.abs(slip) * length / terrain.kw
-    # integral / u, with the integral ~ u^2 so the ratio is 0 at u = 0, not 0/0.
-    mean_fraction = _shear_integral(u, terrain.kr) / xp.maximum(u, 1e-300)
-    return xp.sign(slip) * strength * mean_fraction
+    terms = _traction_terms(weight, vehicle, terrain)
+    return _traction(slip, *terms, _ops(slip, *terms))
 
 
 def piece_tractive_force(
@@ -190,110 +440,20 @@ def piece_tractive_force(
         Track width b (m).
     terrain : TerrainParams
     """
-    xp = _ops(slip, x_start, x_end, normal_load)
     piece_length = x_end - x_start
     pressure = normal_load / (track_width * piece_length)
     tau_max = terrain.c + pressure * terrain.tan_phi
+    hump_half = _hump_half(terrain.kr)
+    xp = _ops(slip, x_start, x_end, tau_max, terrain.kw, hump_half)
     abs_slip = xp.abs(slip)
     u_start = abs_slip * x_start / terrain.kw
     u_end = abs_slip * x_end / terrain.kw
     # int_{x0}^{x1} tau dx = tau_max Kw [I(u1) - I(u0)] / |i|; as |i| -> 0 both I ~ u^2 so the
     # ratio is finite: compute it as a mean over the piece, guarded against 0/0.
     du = xp.maximum(u_end - u_start, 1e-300)
-    mean_fraction = (_shear_integral(u_end, terrain.kr) - _shear_integral(u_start, terrain.kr)) / du
+    mean_fraction = (_shear_integral(u_end, terrain.kr, hump_half, xp)
+                     - _shear_integral(u_start, terrain.kr, hump_half, xp)) / du
     return xp.sign(slip) * tau_max * track_width * piece_length * mean_fraction
-
-
-def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
-    """Slip ratio in (0, 1] at which the uniform-pressure tractive force peaks (-).
-
-    The peak sits at ``u* = i* L / Kw`` where d/du of the mean shear fraction vanishes; u*
-    depends on Kr alone (2.13 for Kr = 0.66). Found by golden-section search; a shear law with
-    no hump within i <= 1 gives 1.
-    """
-    u_max = vehicle.track_length / terrain.kw
-
-    def mean_fraction(u: float) -> float:
-        return _shear_integral(u, terrain.kr) / u
-
-    lo, hi = 1e-6, u_max
-    golden = (math.sqrt(5.0) - 1.0) / 2.0
-    a = hi - golden * (hi - lo)
-    b = lo + golden * (hi - lo)
-    fa, fb = mean_fraction(a), mean_fraction(b)
-    for _ in range(200):
-        if fa < fb:
-            lo, a, fa = a, b, fb
-            b = lo + golden * (hi - lo)
-            fb = mean_fraction(b)
-        else:
-            hi, b, fb = b, a, fa
-            a = hi - golden * (hi - lo)
-            fa = mean_fraction(a)
-        if hi - lo < 1e-12 * u_max:
-            break
-    return min(0.5 * (lo + hi) * terrain.kw / vehicle.track_length, 1.0)
-
-
-def compaction_resistance(weight: Number, vehicle: VehicleParams, terrain: TerrainParams) -> Number:
-    """Bekker compaction resistance of both tracks (N), sinkage capped at the snow depth.
-
-    ``k = kc/b + kphi``, ``z = min((p/k)^(1/n), h)``, ``Rc = 2 b k z^(n+1)/(n+1)`` with the
-    mean pressure ``p = W / (2 b L)``.
-    """
-    xp = _ops(weight)
-    b = vehicle.track_width
-    pressure = weight / (2.0 * b * vehicle.track_length)
-    modulus = terrain.kc / b + terrain.kphi
-    sinkage = xp.minimum((pressure / modulus) ** (1.0 / terrain.n), terrain.depth)
-    return 2.0 * b * modulus * sinkage ** (terrain.n + 1.0) / (terrain.n + 1.0)
-
-
-def internal_resistance(va: Number, mass: float) -> Number:
-    """Running-gear resistance of a tracked vehicle (N): ``m_t (222 + 3 V)``, Wong.
-
-    ``m_t`` is the mass in tonnes and ``V`` the speed in km/h (its magnitude).
-    """
-    xp = _ops(va)
-    return (mass / 1000.0) * (222.0 + 3.0 * 3.6 * xp.abs(va))
-
-
-def aerodynamic_resistance(va: Number, vehicle: VehicleParams) -> Number:
-    """Aerodynamic drag ``0.5 rho Cd A va |va|`` (N), signed with the speed."""
-    xp = _ops(va)
-    return 0.5 * AIR_DENSITY * vehicle.cd * vehicle.frontal_area * va * xp.abs(va)
-
-
-def motion_resistance(
-    va: Number, vehicle: VehicleParams, terrain: TerrainParams, weight: Number | None = None
-) -> Number:
-    """Total resistance R(va) opposing motion (N), zero at rest (PHYSICS section 2).
-
-    ``R = (Rc + Rr(va)) tanh(va / 0.1) + Rd(va)``.
-
-    Parameters
-    ----------
-    va : float or ndarray
-        Vehicle speed (m/s).
-    vehicle, terrain :
-        Parameters.
-    weight : float or ndarray, optional
-        Normal load (N); the vehicle's weight M g by default.
-    """
-    xp = _ops(va)
-    if weight is None:
-        weight = vehicle.weight
-    rolling = compaction_resistance(weight, vehicle, terrain) + internal_resistance(va, vehicle.mass)
-    return rolling * xp.tanh(va / REST_SMOOTHING_SPEED) + aerodynamic_resistance(va, vehicle)
-
-
-def sprocket_friction(vt: Number, vehicle: VehicleParams) -> Number:
-    """Friction torque of one side's running gear referred to its sprocket (N m).
-
-    ``Tw = Tw0 tanh(vt / 0.1)``: opposes the track's motion and fades out at rest.
-    """
-    xp = _ops(vt)
-    return vehicle.tw0 * xp.tanh(vt / REST_SMOOTHING_SPEED)
 
 
 def contiguous_piece_forces(
@@ -325,7 +485,8 @@ def contiguous_piece_forces(
     sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
     scale = abs_slip / terrain.kw
     kr = terrain.kr
-    integrals = [_shear_integral(scale * x, kr) for x in edges]
+    hump_half = _hump_half(kr)
+    integrals = [_shear_integral(scale * x, kr, hump_half, _ScalarOps) for x in edges]
     tan_phi = terrain.tan_phi
     forces = []
     for k, load in enumerate(loads):
@@ -337,3 +498,171 @@ def contiguous_piece_forces(
         tau_max = terrain.c + load / (track_width * length) * tan_phi
         forces.append(sign * tau_max * track_width * length * (integrals[k + 1] - integrals[k]) / du)
     return forces
+
+
+def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
+    """Slip ratio in (0, 1] at which the uniform-pressure tractive force peaks (-).
+
+    The peak sits at ``u* = i* L / Kw`` where d/du of the mean shear fraction vanishes; u*
+    depends on Kr alone (2.13 for Kr = 0.66). Found by golden-section search; a shear law with
+    no hump within i <= 1 gives 1. Scalar parameters only (a batch resolves it run by run).
+    """
+    u_max = vehicle.track_length / terrain.kw
+    hump_half = _hump_half(terrain.kr)
+
+    def mean_fraction(u: float) -> float:
+        return _mean_shear(-u, hump_half, _ScalarOps)
+
+    lo, hi = 1e-6, u_max
+    golden = (math.sqrt(5.0) - 1.0) / 2.0
+    a = hi - golden * (hi - lo)
+    b = lo + golden * (hi - lo)
+    fa, fb = mean_fraction(a), mean_fraction(b)
+    for _ in range(200):
+        if fa < fb:
+            lo, a, fa = a, b, fb
+            b = lo + golden * (hi - lo)
+            fb = mean_fraction(b)
+        else:
+            hi, b, fb = b, a, fa
+            a = hi - golden * (hi - lo)
+            fa = mean_fraction(a)
+        if hi - lo < 1e-12 * u_max:
+            break
+    return min(0.5 * (lo + hi) * terrain.kw / vehicle.track_length, 1.0)
+
+
+def compaction_resistance(weight: Number, vehicle: VehicleParams, terrain: TerrainParams) -> Number:
+    """Bekker compaction resistance of both tracks (N), sinkage capped at the snow depth.
+
+    ``k = kc/b + kphi``, ``z = min((p/k)^(1/n), h)``, ``Rc = 2 b k z^(n+1)/(n+1)`` with the
+    mean pressure ``p = W / (2 b L)``. On arrays the powers are taken element by element with
+    the scalar ``pow`` (:func:`per_element`).
+    """
+    b = vehicle.track_width
+    pressure = weight / (2.0 * b * vehicle.track_length)
+    modulus = terrain.kc / b + terrain.kphi
+    bekker = per_element(pow, pressure / modulus, 1.0 / terrain.n)
+    sinkage = _ops(bekker, terrain.depth).minimum(bekker, terrain.depth)
+    return 2.0 * b * modulus * per_element(pow, sinkage, terrain.n + 1.0) / (terrain.n + 1.0)
+
+
+def internal_resistance(va: Number, mass: Number) -> Number:
+    """Running-gear resistance of a tracked vehicle (N): ``m_t (222 + 3 V)``, Wong.
+
+    ``m_t`` is the mass in tonnes and ``V`` the speed in km/h (its magnitude).
+    """
+    at_rest, per_speed = _internal_coefficients(mass / 1000.0)
+    return _rolling(_ops(va, at_rest).abs(va), at_rest, per_speed)
+
+
+def aerodynamic_resistance(va: Number, vehicle: VehicleParams) -> Number:
+    """Aerodynamic drag ``0.5 rho Cd A va |va|`` (N), signed with the speed."""
+    drag = _drag_coefficient(vehicle)
+    return _aerodynamic(va, _ops(va, drag).abs(va), drag)
+
+
+def motion_resistance(
+    va: Number, vehicle: VehicleParams, terrain: TerrainParams, weight: Number | None = None
+) -> Number:
+    """Total resistance R(va) opposing motion (N), zero at rest (PHYSICS section 2).
+
+    ``R = (Rc + Rr(va)) tanh(va / 0.1) + Rd(va)``.
+
+    Parameters
+    ----------
+    va : float or ndarray
+        Vehicle speed (m/s).
+    vehicle, terrain :
+        Parameters.
+    weight : float or ndarray, optional
+        Normal load (N); the vehicle's weight M g by default.
+    """
+    if weight is None:
+        weight = vehicle.weight
+    terms = _resistance_terms(weight, vehicle, terrain)
+    xp = _ops(va, *terms)
+    return _resistance(va, xp.abs(va), *terms, xp)
+
+
+def sprocket_friction(vt: Number, vehicle: VehicleParams) -> Number:
+    """Friction torque of one side's running gear referred to its sprocket (N m).
+
+    ``Tw = Tw0 tanh(vt / 0.1)``: opposes the track's motion and fades out at rest.
+    """
+    return vehicle.tw0 * _rest_fade(vt, _ops(vt, vehicle.tw0))
+
+
+class TerrainModel:
+    """The terrain physics of one vehicle on one snow, state-independent terms precomputed.
+
+    What the plants and the estimator evaluate every step: slip, traction, resistance and
+    sprocket friction, through the same kernels as the functions of this module. Built once
+    per run (or once per batch, from array dataclasses: then every attribute is an array of one
+    value per run and the methods take and return arrays).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    terrain : TerrainParams
+    weight : float or ndarray, optional
+        Normal load on both tracks (N); the vehicle's weight M g by default.
+    xp : module, optional
+        ``numpy`` to work on arrays even when every parameter is a float (a batch of runs that
+        differ elsewhere); chosen from the parameters by default.
+
+    Attributes
+    ----------
+    xp : module or class
+        numpy, or the float namespace (:func:`ops_for`).
+    weight : float or ndarray
+        Normal load (N).
+    """
+
+    __slots__ = ("xp", "weight", "_traction_terms", "_resistance_terms", "_tw0")
+
+    def __init__(self, vehicle: VehicleParams, terrain: TerrainParams,
+                 weight: Number | None = None, xp: Any = None) -> None:
+        if weight is None:
+            weight = vehicle.weight
+        self.xp = ops_for(vehicle, terrain, weight) if xp is None else xp
+        self.weight = weight
+        self._traction_terms = _traction_terms(weight, vehicle, terrain)
+        self._resistance_terms = _resistance_terms(weight, vehicle, terrain)
+        self._tw0 = vehicle.tw0
+
+    def slip(self, va: Number, vt: Number) -> Number:
+        """Unified slip ratio (-), as :func:`slip_ratio`."""
+        return _slip(va, vt, self.xp)
+
+    def slip_and_denominator(self, va: Number, vt: Number,
+                             abs_va: Number | None = None) -> tuple[Number, Number]:
+        """Slip ratio (-) and the speed it is referred to, ``max(|va|, |vt|, v_floor)`` (m/s).
+
+        ``abs_va`` is ``|va|`` if already known (the resistance needs it too).
+        """
+        xp = self.xp
+        if abs_va is None:
+            abs_va = xp.abs(va)
+        denominator = _denominator(abs_va, xp.abs(vt), xp)
+        return (vt - va) / denominator, denominator
+
+    def traction(self, slip: Number) -> Number:
+        """Tractive force H of both tracks (N), as :func:`tractive_force`."""
+        peak_force, minus_u_per_slip, hump_half = self._traction_terms
+        return _traction(slip, peak_force, minus_u_per_slip, hump_half, self.xp)
+
+    def resistance(self, va: Number, abs_va: Number | None = None) -> Number:
+        """Motion resistance R(va) (N), as :func:`motion_resistance`; ``abs_va`` = ``|va|``."""
+        at_rest, per_speed, drag = self._resistance_terms
+        xp = self.xp
+        return _resistance(va, xp.abs(va) if abs_va is None else abs_va, at_rest, per_speed,
+                           drag, xp)
+
+    def rest_fade(self, v: Number) -> Number:
+        """``tanh(v / 0.1)`` (-), the fade-out of friction and resistance at rest."""
+        return _rest_fade(v, self.xp)
+
+    def friction(self, vt: Number) -> Number:
+        """Sprocket friction torque of one side (N m), as :func:`sprocket_friction`."""
+        return self._tw0 * _rest_fade(vt, self.xp)

@@ -6,15 +6,167 @@
 ``H`` is the total traction of both tracks, ``T`` the net torque on ONE sprocket and ``Jw`` one
 side's inertia referred to its sprocket (PHYSICS section 2). Both sides are alike in this model:
 the plant drives them with the mean of the two torques it is given.
+
+The model is a few plain functions (:func:`plant_forces`, :func:`plant_rates`, :func:`rk4_step`)
+that work on floats for one run and on numpy arrays for a batch of runs
+(:mod:`stctv_bullet.batch`): one copy of the dynamics, whatever the number of runs.
+:class:`AnalyticPlant` holds one run's state and calls them.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
-from ..params import Scenario
-from ..terrain import motion_resistance, slip_ratio, sprocket_friction, tractive_force
+from ..params import Scenario, VehicleParams
+from ..terrain import Number, TerrainModel, TerrainParams
 from .base import PlantDivergence, PlantState
+
+
+class PlantModel:
+    """The constants of eq. 2-3 for one run, or arrays of them for a batch.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+        Scalar or "array dataclass" (fields of one value per run).
+    terrain : TerrainParams
+        Likewise.
+    xp : module, optional
+        ``numpy`` to work on arrays even when every parameter is a float.
+
+    Attributes
+    ----------
+    terrain : TerrainModel
+        Traction, resistance and friction of this vehicle on this snow.
+    xp : module or class
+        numpy or the float namespace.
+    mass : float or ndarray
+        M (kg).
+    r : float or ndarray
+        Sprocket radius (m).
+    b2 : float or ndarray
+        ``r^2 / (2 Jw)`` (1/kg): how the traction of both tracks slows one sprocket.
+    b3 : float or ndarray
+        ``r / Jw`` (1/(kg m)): how one sprocket's torque speeds its track up.
+    """
+
+    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "_friction_rate")
+
+    def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None) -> None:
+        self.terrain = TerrainModel(vehicle, terrain, xp=xp)
+        self.xp = self.terrain.xp
+        self.mass = vehicle.mass
+        self.r = vehicle.r
+        self.b2 = vehicle.r * vehicle.r / (2.0 * vehicle.jw)
+        self.b3 = vehicle.r / vehicle.jw
+        # Tw(vt) r / Jw = b3 Tw0 tanh(vt / 0.1): the tanh factor from the terrain module.
+        self._friction_rate = self.b3 * vehicle.tw0
+
+    def drive_rate(self, torque: Number) -> Number:
+        """``r T / Jw`` (m/s^2): the track acceleration one sprocket's torque gives."""
+        return self.b3 * torque
+
+
+#: What :func:`plant_forces` returns: traction H (N), resistance R (N), sprocket-friction rate
+#: ``Tw r / Jw`` (m/s^2) and the slip they were computed at (-).
+Forces = tuple[Number, Number, Number, Number]
+
+
+def plant_forces(va: Number, vt: Number, model: PlantModel) -> Forces:
+    """The state-dependent terms of eq. 2-3 at (va, vt): ``(H, R, Tw r / Jw, slip)``.
+
+    Shared by the integrator and the plant's report: the report's forces are the next step's
+    first RK4 stage, and its slip is the trajectory's.
+    """
+    tm = model.terrain
+    abs_va = model.xp.abs(va)
+    slip = tm.slip_and_denominator(va, vt, abs_va)[0]
+    return (tm.traction(slip), tm.resistance(va, abs_va), model._friction_rate * tm.rest_fade(vt),
+            slip)
+
+
+def plant_rates(vt: Number, forces: Forces, drive: Number, holding: Any,
+                model: PlantModel) -> tuple[Number, Number]:
+    """Right-hand side of eq. 2-3: ``(va', vt')`` (m/s^2).
+
+    Parameters
+    ----------
+    vt : float or ndarray
+        Track speed (m/s).
+    forces : tuple
+        :func:`plant_forces` at this state.
+    drive : float or ndarray
+        ``r T / Jw`` (m/s^2), :meth:`PlantModel.drive_rate`.
+    holding : bool, ndarray of bool or None
+        Where the torque brakes (T < 0): there a track at rest is held instead of spun
+        backwards. None or False when no run brakes (skips the test).
+    model : PlantModel
+    """
+    dva = vehicle_acceleration(forces, model)
+    dvt = drive - forces[2] - model.b2 * forces[0]
+    if holding is not None and holding is not False:
+        dvt = model.xp.where(holding & (vt <= 0.0) & (dvt < 0.0), 0.0, dvt)
+    return dva, dvt
+
+
+def rk4_step(
+    va: Number, vt: Number, distance: Number, angle: Number, drive: Number, holding: Any,
+    h: float, model: PlantModel, forces: Forces | None = None,
+) -> tuple[Number, Number, Number, Number]:
+    """One classical RK4 step of (va, vt, distance, sprocket angle) under a held torque.
+
+    Parameters
+    ----------
+    va, vt, distance, angle : float or ndarray
+        State: speeds (m/s), distance (m), sprocket angle (rad).
+    drive, holding :
+        As for :func:`plant_rates`.
+    h : float
+        Step (s).
+    model : PlantModel
+    forces : tuple, optional
+        :func:`plant_forces` at the starting state, if already known.
+
+    Returns
+    -------
+    tuple
+        The state after the step; a braked track that would reverse stops at 0 instead.
+    """
+    half = 0.5 * h
+    if forces is None:
+        forces = plant_forces(va, vt, model)
+    a1, b1 = plant_rates(vt, forces, drive, holding, model)
+    va2 = va + half * a1
+    vt2 = vt + half * b1
+    a2, b2 = plant_rates(vt2, plant_forces(va2, vt2, model), drive, holding, model)
+    va3 = va + half * a2
+    vt3 = vt + half * b2
+    a3, b3 = plant_rates(vt3, plant_forces(va3, vt3, model), drive, holding, model)
+    va4 = va + h * a3
+    vt4 = vt + h * b3
+    a4, b4 = plant_rates(vt4, plant_forces(va4, vt4, model), drive, holding, model)
+    w = h / 6.0
+    # y + h/6 (k1 + 2 k2 + 2 k3 + k4) for the speeds, and for distance' = va, angle' = vt / r
+    # with the same stages, whose sum va + 2 va2 + 2 va3 + va4 is 6 va + h (a1 + a2 + a3):
+    # the partial sums are shared.
+    a23 = a2 + a3
+    a123 = a1 + a23
+    b23 = b2 + b3
+    b123 = b1 + b23
+    va_new = va + w * (a123 + a23 + a4)
+    vt_new = vt + w * (b123 + b23 + b4)
+    distance = distance + h * va + (h * w) * a123
+    angle = angle + (h * vt + (h * w) * b123) / model.r
+    if holding is not None and holding is not False:
+        # the brake holds the track; it cannot drive it backwards
+        vt_new = model.xp.where(holding & (vt_new < 0.0), 0.0, vt_new)
+    return va_new, vt_new, distance, angle
+
+
+def vehicle_acceleration(forces: Forces, model: PlantModel) -> Number:
+    """``(H - R) / M`` (m/s^2): eq. 2, what the accelerometer feels."""
+    return (forces[0] - forces[1]) / model.mass
 
 
 class AnalyticPlant:
@@ -30,11 +182,10 @@ class AnalyticPlant:
 
     def __init__(self, scenario: Scenario) -> None:
         self._scenario = scenario
-        self._vehicle = scenario.vehicle
-        self._terrain = scenario.terrain
+        self.model = PlantModel(scenario.vehicle, scenario.terrain)
         self._dt = scenario.run.dt
-        self._weight = scenario.vehicle.weight
         self._state = (0.0, 0.0, 0.0, 0.0)  # va, vt, distance, sprocket angle
+        self._forces: Forces | None = None  # at the current state
         self._time = 0.0
         self._steps = 0
 
@@ -45,23 +196,15 @@ class AnalyticPlant:
 
         A negative (braking) torque on a track at rest holds it there instead of reversing it.
         """
-        v = self._vehicle
-        traction = tractive_force(slip_ratio(va, vt), self._weight, v, self._terrain)
-        resistance = motion_resistance(va, v, self._terrain, self._weight)
-        dva = (traction - resistance) / v.mass
-        dvt = (
-            -sprocket_friction(vt, v) * v.r / v.jw
-            - v.r * v.r / (2.0 * v.jw) * traction
-            + v.r / v.jw * torque
-        )
-        if torque < 0.0 and vt <= 0.0 and dvt < 0.0:
-            dvt = 0.0
-        return dva, dvt, va, vt / v.r
+        m = self.model
+        dva, dvt = plant_rates(vt, plant_forces(va, vt, m), m.drive_rate(torque), torque < 0.0, m)
+        return dva, dvt, va, vt / m.r
 
     def reset(self) -> PlantState:
         """Start from the scenario's initial speeds; return that state."""
         init = self._scenario.initial
         self._state = (init.va, init.vt, 0.0, 0.0)
+        self._forces = None
         self._time = 0.0
         self._steps = 0
         return self._report(init.torque)
@@ -69,33 +212,27 @@ class AnalyticPlant:
     def advance(self, torque_left: float, torque_right: float, steps: int) -> PlantState:
         """Hold the mean of the two torques (N m) over ``steps`` RK4 steps of ``dt``."""
         torque = 0.5 * (torque_left + torque_right)
+        m = self.model
         h = self._dt
-        f = self.derivatives
+        drive = m.drive_rate(torque)
+        holding = torque < 0.0
         va, vt, dist, angle = self._state
+        forces = self._forces
         for _ in range(steps):
-            k1 = f(va, vt, torque)
-            k2 = f(va + 0.5 * h * k1[0], vt + 0.5 * h * k1[1], torque)
-            k3 = f(va + 0.5 * h * k2[0], vt + 0.5 * h * k2[1], torque)
-            k4 = f(va + h * k3[0], vt + h * k3[1], torque)
-            w = h / 6.0
-            va += w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            vt += w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            dist += w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-            angle += w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-            if torque < 0.0 and vt < 0.0:
-                vt = 0.0  # the brake holds the track; it cannot drive it backwards
+            va, vt, dist, angle = rk4_step(va, vt, dist, angle, drive, holding, h, m, forces)
+            forces = None
             self._steps += 1
         self._time = self._steps * h
         self._state = (va, vt, dist, angle)
-        if not all(math.isfinite(x) for x in self._state):
+        if not (math.isfinite(va) and math.isfinite(vt) and math.isfinite(dist)
+                and math.isfinite(angle)):
             raise PlantDivergence(self._time, f"non-finite state va={va}, vt={vt}")
         return self._report(torque)
 
     def _report(self, torque: float) -> PlantState:
         va, vt, dist, angle = self._state
-        v = self._vehicle
-        traction = tractive_force(slip_ratio(va, vt), self._weight, v, self._terrain)
-        resistance = motion_resistance(va, v, self._terrain, self._weight)
+        m = self.model
+        forces = self._forces = plant_forces(va, vt, m)
         return PlantState(
             t=self._time,
             va=va,
@@ -103,9 +240,9 @@ class AnalyticPlant:
             vt_right=vt,
             theta_left=angle,
             theta_right=angle,
-            accel=(traction - resistance) / v.mass,
-            traction=traction,
-            resistance=resistance,
+            accel=vehicle_acceleration(forces, m),
+            traction=forces[0],
+            resistance=forces[1],
             distance=dist,
         )
 

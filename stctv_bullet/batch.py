@@ -1,0 +1,761 @@
+"""Many runs of the analytic engine at once: parameter sweeps as numpy arrays.
+
+:func:`run_batch` integrates N scenarios together, every state a numpy array of shape (N,), and
+gives each run the summary that ``loop.run_closed_loop(s, AnalyticPlant(s), "analytic")`` gives
+it alone (to rounding: see below). :func:`sweep` builds the Cartesian product of dotted-key
+settings on a parsed scenario file and runs it; :func:`write_sweep_csv` writes one row per
+combination.
+
+There is no second copy of the physics or of the controller here: the batch calls the very
+functions the single run calls (``plants.analytic.rk4_step``, ``sensors.Encoder``,
+``estimators.estimate_state``, ``controller.control_torque``, ``actuator.actuator_step``, ...),
+which work on floats and on arrays alike. What differs from run to run is given to them as
+"array dataclasses" (a :class:`~stctv_bullet.params.VehicleParams` whose ``mass`` is an array,
+and so on): see :func:`stack_params`. Each run draws its noise from its own generator seeded
+with its ``sensors.seed``, two standard normals per tick in the single run's order.
+
+Agreement with single runs: bit for bit. The arithmetic is the same IEEE operations in the
+same order on floats and on arrays; every transcendental function of a *parameter* is the same
+scalar function (:func:`stctv_bullet.terrain.per_element`), and those of the *state* (``tanh``,
+``expm1``) are numpy's on both paths (the math module's may differ from numpy's vectorised
+kernels in the last bit, and in a chattering closed loop such a difference grows to the
+percent). ``tests/test_batch.py`` checks the summaries to 1e-12 relative and whole
+trajectories, on mixed runs.
+
+Runs stop one by one: a braking run ends on the tick its vehicle comes to rest
+(``va <= results.STOP_SPEED``), and one whose state goes non-finite ends "diverged", as alone;
+their state is frozen from then on while the others go on.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import itertools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from .actuator import Actuator
+from .controller import (
+    ControlLaw,
+    advance_layer,
+    bound_torque,
+    control_torque,
+    resolve_slip_target,
+    traction_control_active,
+)
+from .estimators import ESTIMATORS, GroundSpeedFilter, estimate_state
+from .params import Scenario
+from .plants.analytic import PlantModel, plant_forces, rk4_step, vehicle_acceleration
+from .plants.base import PlantDivergence
+from .results import (
+    COLUMN_UNITS,
+    SETTLING_BAND,
+    STOP_SPEED,
+    atomic_write_text,
+    format_number,
+    stopping_point,
+)
+from .scenario import ScenarioError, apply_overrides, scenario_from_dict
+from .sensors import Encoder, accelerometer_reading, noise_terms, radar_reading
+from .terrain import _and_of, _any, _sum_of
+
+__all__ = [
+    "BATCH_COLUMNS",
+    "METRIC_UNITS",
+    "BatchResult",
+    "run_batch",
+    "stack_params",
+    "sweep",
+    "sweep_csv_text",
+    "write_sweep_csv",
+]
+
+T = TypeVar("T")
+
+#: The engine name the summaries carry (the batch runs the analytic plant only).
+ENGINE = "analytic"
+
+#: Ticks of noise drawn per run at a time (memory: 16 bytes x runs x ticks).
+NOISE_BLOCK = 512
+
+#: The metrics of a sweep's CSV, in column order, with their units.
+METRIC_UNITS: dict[str, str] = {
+    "status": "",
+    "final_speed": "m/s",
+    "distance": "m",
+    "max_slip": "-",
+    "final_slip": "-",
+    "slip_target": "-",
+    "settling_time": "s",
+    "stop_time": "s",
+    "stop_distance": "m",
+    "duration": "s",
+    "reason": "",
+}
+
+#: The trajectory columns the batch produces (those of ``loop.run_closed_loop`` on the analytic
+#: plant, which adds none).
+BATCH_COLUMNS = ("t", "va", "vt", "omega", "slip", "va_meas", "vt_meas", "slip_meas", "s", "phi",
+                 "torque_cmd", "torque", "traction", "traction_est", "resistance", "accel",
+                 "accel_est", "distance", "tc_active")
+
+
+def _time_base(scenario: Scenario) -> tuple[float, float, float, bool]:
+    """What the runs of one integration share: ``scenario.duration``, ``scenario.dt``,
+    ``scenario.control_rate`` and ``sensors.ideal`` (runs are grouped by it)."""
+    run = scenario.run
+    return run.duration, run.dt, run.control_rate, scenario.sensors.ideal
+
+
+@dataclass
+class BatchResult:
+    """What a batch produced: one summary per scenario, in the order given.
+
+    Attributes
+    ----------
+    scenarios : list of Scenario
+        As given.
+    summaries : list of dict
+        Per run, the same keys and values as ``RunResult.summary()`` of the run alone.
+    rows : ndarray of int
+        Rows (control ticks) each run recorded.
+    columns : dict of str to ndarray, optional
+        With ``trajectories``: the kept columns of the trajectory table (names and units of
+        ``results.COLUMN_UNITS``), each of shape (most rows, runs); NaN past a run's last row.
+    units : dict of str to str
+        Units of the kept columns.
+    """
+
+    scenarios: list[Scenario]
+    summaries: list[dict[str, Any]]
+    rows: np.ndarray
+    columns: dict[str, np.ndarray] | None = None
+    units: dict[str, str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.scenarios)
+
+    @property
+    def status(self) -> list[str]:
+        """How each run ended: "completed", "stopped" or "diverged"."""
+        return [s["status"] for s in self.summaries]
+
+    def trajectory(self, index: int) -> dict[str, np.ndarray]:
+        """The trajectory columns of one run (its own rows only).
+
+        Raises
+        ------
+        ValueError
+            When the batch was run without ``trajectories``.
+        """
+        if self.columns is None:
+            raise ValueError("run_batch(..., trajectories=True) keeps the trajectories")
+        rows = int(self.rows[index])
+        return {name: data[:rows, index] for name, data in self.columns.items()}
+
+
+def stack_params(instances: Sequence[T], skip: Sequence[str] = ()) -> T:
+    """One "array dataclass" standing for several: fields that differ become arrays.
+
+    A field equal in all instances keeps its value (a float stays a float, which numpy
+    broadcasts); one that differs becomes an array of one value per instance (bool fields a
+    bool array, numbers a float array). The physics functions only do arithmetic on the
+    fields, so they then compute every run at once.
+
+    Parameters
+    ----------
+    instances : sequence of dataclass instances
+        All of one dataclass.
+    skip : sequence of str
+        Fields left as in the first instance (those the caller handles itself).
+
+    Raises
+    ------
+    ValueError
+        A field that differs and is neither a number nor a bool.
+    """
+    first = instances[0]
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(first):
+        if f.name in skip:
+            continue
+        values = [getattr(x, f.name) for x in instances]
+        if all(type(v) is type(values[0]) and v == values[0] for v in values):
+            continue
+        if all(isinstance(v, bool) for v in values):
+            changes[f.name] = np.array(values, dtype=bool)
+        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            changes[f.name] = np.array(values, dtype=float)
+        else:
+            raise ValueError(f"{type(first).__name__}.{f.name} differs between runs and is "
+                             f"not a number: {values[:3]!r}...")
+    return dataclasses.replace(first, **changes)
+
+
+def _as_lanes(value: Any, lanes: int) -> np.ndarray:
+    """A float or an array of runs as a fresh float array of shape (lanes,)."""
+    return np.array(np.broadcast_to(np.asarray(value, dtype=float), (lanes,)))
+
+
+def run_batch(
+    scenarios: Sequence[Scenario],
+    trajectories: bool | Sequence[str] = False,
+    progress: Callable[[float], None] | None = None,
+) -> BatchResult:
+    """Run scenarios on the analytic engine together, as arrays; summarise each run.
+
+    Scenarios of the same time base (``scenario.duration``, ``dt``, ``control_rate``) and
+    sensor kind (``sensors.ideal``) are integrated as one group; groups run one after the
+    other. Everything else may differ from run to run: vehicle, terrain, initial state,
+    driver torque (driving and braking runs mixed), controller (on/off, gains, slip target or
+    "peak", estimator), sensor parameters and seed.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Validated scenarios (``scenario.load_scenario`` / ``scenario_from_dict``).
+    trajectories : bool or sequence of str
+        True keeps every column of every run's trajectory (:data:`BATCH_COLUMNS`; memory:
+        8 bytes x 19 columns x ticks x runs, 1.5 GB for 1 000 runs of 10 s); a sequence of
+        column names keeps those only; False none.
+    progress : callable, optional
+        Called with the simulated time (s) after each tick of each group.
+
+    Returns
+    -------
+    BatchResult
+        In the order of ``scenarios``.
+
+    Raises
+    ------
+    ValueError
+        No scenarios, or an unknown column name.
+    """
+    scenarios = list(scenarios)
+    if not scenarios:
+        raise ValueError("run_batch needs at least one scenario")
+    if trajectories is True:
+        names = list(BATCH_COLUMNS)
+    elif trajectories is False:
+        names = []
+    else:
+        names = list(trajectories)
+        unknown = [n for n in names if n not in BATCH_COLUMNS]
+        if unknown:
+            raise ValueError(f"unknown trajectory column(s) {unknown}; allowed: "
+                             + ", ".join(BATCH_COLUMNS))
+    groups: dict[tuple, list[int]] = {}
+    for index, scenario in enumerate(scenarios):
+        groups.setdefault(_time_base(scenario), []).append(index)
+    summaries: list[dict[str, Any]] = [{} for _ in scenarios]
+    rows = np.zeros(len(scenarios), dtype=int)
+    parts = []
+    for indices in groups.values():
+        group = _Group([scenarios[i] for i in indices], names)
+        group.run(progress)
+        for lane, index in enumerate(indices):
+            summaries[index] = group.summary(lane)
+            rows[index] = group.rows[lane]
+        parts.append((indices, group.columns))
+    columns = None
+    if names:
+        if len(parts) == 1:  # one group, in the order given: no copy
+            columns = parts[0][1]
+        else:
+            length = int(rows.max())
+            columns = {n: np.full((length, len(scenarios)), np.nan) for n in names}
+            for indices, data in parts:
+                for n in names:
+                    columns[n][:len(data[n]), indices] = data[n]
+    units = {n: COLUMN_UNITS.get(n, "") for n in names}
+    return BatchResult(scenarios, summaries, rows, columns, units)
+
+
+class _Group:
+    """Runs of one time base integrated together (the batch's closed loop)."""
+
+    def __init__(self, scenarios: list[Scenario], columns: list[str]) -> None:
+        self.scenarios = scenarios
+        self.names = columns
+        n = self.lanes = len(scenarios)
+        first = scenarios[0]
+        run = first.run
+        self.steps = run.steps_per_tick
+        self.dt = run.dt
+        self.period = run.control_period
+        self.ticks = int(round(run.duration / self.period))
+        self.ideal = first.sensors.ideal
+        self.vehicle = stack_params([s.vehicle for s in scenarios])
+        self.terrain = stack_params([s.terrain for s in scenarios])
+        self.sensor_params = stack_params([s.sensors for s in scenarios], skip=("seed",))
+        self.controller = stack_params([s.controller for s in scenarios],
+                                       skip=("slip_target", "estimator"))
+        self.initial = stack_params([s.initial for s in scenarios])
+        self.driver_torque = stack_params([s.driver for s in scenarios]).torque
+        # Run by run with the scalar function: "peak" is a golden-section search.
+        self.slip_target = np.array([
+            resolve_slip_target(s.controller, s.vehicle, s.terrain, s.driver.torque)
+            for s in scenarios])
+        for s in scenarios:
+            if s.controller.estimator not in ESTIMATORS:
+                raise ValueError(f"estimator must be one of {ESTIMATORS}, "
+                                 f"not {s.controller.estimator!r}")
+        model = np.array([s.controller.estimator == "model" for s in scenarios])
+        self.use_model: Any = bool(model[0]) if (model == model[0]).all() else model
+        self.braking = np.array([s.braking for s in scenarios])
+        self.any_braking = bool(self.braking.any())
+        # Results, filled by run().
+        self.rows = np.zeros(n, dtype=int)
+        self.status = ["completed"] * n
+        self.reason = [""] * n
+        self.columns: dict[str, np.ndarray] = {}
+
+    # -- the loop ------------------------------------------------------------------------
+
+    def run(self, progress: Callable[[float], None] | None) -> None:
+        """Integrate all runs of the group to the end (or each to its stop)."""
+        n = self.lanes
+        period = self.period
+        ticks = self.ticks
+        vehicle = self.vehicle
+        plant = PlantModel(vehicle, self.terrain, xp=np)
+        terrain = plant.terrain  # the controller's model of the snow is the plant's (same params)
+        law = ControlLaw(self.controller, vehicle, terrain, self.driver_torque, self.slip_target,
+                         period, boundary_layer=True, xp=np)
+        actuator = Actuator(self.controller.torque_max, self.controller.torque_rate_max, period,
+                            _as_lanes(self.initial.torque, n))
+        radius = vehicle.r
+        mass = vehicle.mass
+        phi = self.controller.phi0
+        sensors = self.sensor_params
+        noise = None
+        # The estimator's filter runs with ideal sensors too (it estimates the offset).
+        speed_filter = GroundSpeedFilter(sensors.speed_filter_time, period,
+                                         _as_lanes(self.initial.va, n))
+        if not self.ideal:
+            encoder = Encoder(sensors.encoder_counts, sensors.encoder_min_window,
+                              sensors.encoder_max_window, sensors.encoder_min_counts, period)
+            block = min(NOISE_BLOCK, ticks + 1)
+            noise = _NoiseBlocks([s.sensors.seed for s in self.scenarios], sensors, block,
+                                 blocks=-(-(ticks + 1) // block))
+
+        va = _as_lanes(self.initial.va, n)
+        vt = _as_lanes(self.initial.vt, n)
+        dist = np.zeros(n)
+        angle = np.zeros(n)
+        forces = plant_forces(va, vt, plant)
+        accel = vehicle_acceleration(forces, plant)
+
+        stats = _Statistics(n, self.slip_target, period)
+        store = {name: np.full((ticks + 1, n), np.nan) for name in self.names}
+        active = np.ones(n, dtype=bool)
+        all_active = True
+        steps_done = 0
+        try:
+            with np.errstate(all="ignore"):  # frozen lanes may hold anything; results are checked
+                for tick in range(ticks + 1):
+                    t = tick * period
+                    # Sensors, in the single run's order: draws, encoders, radar, accelerometer.
+                    if self.ideal:
+                        omega = vt / radius
+                        ground_speed = va
+                        accel_meas = accel
+                        speed_filter.update(ground_speed, accel_meas)
+                        va_est = ground_speed
+                    else:
+                        j = tick % block
+                        if j == 0:
+                            radar_noise, accel_error = noise.take()
+                        omega = encoder.read(steps_done * self.dt, angle)
+                        ground_speed = radar_reading(va, radar_noise[j],
+                                                     sensors.radar_min_speed, np)
+                        accel_meas = accelerometer_reading(accel, accel_error[j])
+                        va_est = speed_filter.update(ground_speed, accel_meas)
+                    # Controller and actuator.
+                    est = estimate_state(va_est, omega, omega, accel_meas - speed_filter.offset,
+                                         radius, mass, terrain, self.use_model)
+                    torque_law, s = control_torque(est, phi, law)
+                    phi_row = phi
+                    phi = advance_layer(phi, law)
+                    controlled = traction_control_active(est.va, law)
+                    command = bound_torque(torque_law, est.va, law, controlled)
+                    torque = actuator.apply(command)
+                    # The row of this tick.
+                    slip = forces[3]
+                    record = None if all_active else active
+                    stats.add(t, va, slip, dist, controlled, record)
+                    if store:
+                        # The loop's row (loop.run_closed_loop), column by column.
+                        row = {"t": t, "va": va, "vt": vt, "omega": vt / radius, "slip": slip,
+                               "va_meas": est.va, "vt_meas": est.vt, "slip_meas": est.slip, "s": s,
+                               "phi": phi_row, "torque_cmd": command, "torque": torque,
+                               "traction": forces[0], "traction_est": est.traction,
+                               "resistance": forces[1], "accel": accel, "accel_est": est.accel,
+                               "distance": dist, "tc_active": controlled * 1.0}
+                        for name, data in store.items():
+                            data[tick] = row[name] if record is None else \
+                                np.where(active, row[name], np.nan)
+                    if progress is not None:
+                        progress(t)
+                    if self.any_braking:
+                        stopped = active & self.braking & (va <= STOP_SPEED)
+                        if _any(stopped):
+                            for lane in np.flatnonzero(stopped):
+                                self.status[lane] = "stopped"
+                            stats.stop(stopped)
+                            active &= ~stopped
+                            all_active = False
+                    if tick == ticks or not _any(active):
+                        break
+                    # The plant over one control period.
+                    drive = plant.drive_rate(torque)
+                    holding = torque < 0.0
+                    if not _any(holding):
+                        holding = None  # no run brakes: skip the brake-lock test
+                    new = (va, vt, dist, angle)
+                    for step in range(self.steps):
+                        new = rk4_step(*new, drive, holding, self.dt, plant,
+                                       forces if step == 0 else None)
+                    steps_done += self.steps
+                    # One sum screens all runs; a non-finite one is looked at run by run.
+                    if not math.isfinite(_sum_of(new[0] + new[1] + new[2] + new[3], axis=None)):
+                        self._diverge(new, active, steps_done)
+                        all_active = False
+                    if not all_active:
+                        # Ended runs keep their last state.
+                        new = tuple(np.where(active, x_new, x)
+                                    for x_new, x in zip(new, (va, vt, dist, angle)))
+                    va, vt, dist, angle = new
+                    forces = plant_forces(va, vt, plant)
+                    accel = vehicle_acceleration(forces, plant)
+        finally:
+            if noise is not None:
+                noise.close()  # the worker thread, even when interrupted
+        self.rows = stats.rows
+        self.stats = stats
+        self.columns = {name: data[:int(stats.rows.max())] for name, data in store.items()}
+
+    def _diverge(self, state: tuple[np.ndarray, ...], active: np.ndarray, steps: int) -> None:
+        """End the runs whose state went non-finite, with the single run's message."""
+        va, vt = state[0], state[1]
+        finite = np.ones(self.lanes, dtype=bool)
+        for x in state:
+            finite &= np.isfinite(x)
+        bad = active & ~finite
+        time = steps * self.dt
+        for lane in np.flatnonzero(bad):
+            err = PlantDivergence(time, f"non-finite state va={float(va[lane])}, "
+                                        f"vt={float(vt[lane])}")
+            self.status[lane] = "diverged"
+            self.reason[lane] = str(err)
+        active &= ~bad
+
+    # -- the summaries ---------------------------------------------------------------------
+
+    def summary(self, lane: int) -> dict[str, Any]:
+        """The metrics of one run, as ``RunResult.summary()`` (``results.summarize``)."""
+        scenario = self.scenarios[lane]
+        summary = self.stats.summary(lane, scenario.braking)
+        summary.update(
+            scenario=scenario.name,
+            engine=ENGINE,
+            status=self.status[lane],
+            interrupted=False,
+            reason=self.reason[lane],
+        )
+        return summary
+
+
+#: Draw the next block of noise in a worker thread (False: in the loop; same numbers). The
+#: thread pays where a core is free: ~40 us a tick for 1 000 runs on this project's machines.
+_THREADED_NOISE = True
+
+
+class _NoiseBlocks:
+    """Each run's sensor noise, drawn block by block from its own generator, in its order.
+
+    A block is ``block`` ticks of the two standard normals per tick of every run (filling a
+    (block, 2) array draws the same sequence as ``block`` draws of two), turned into the
+    radar's and the accelerometer's noise by :func:`sensors.noise_terms`. The next block is
+    drawn in a worker thread while the loop uses the current one: numpy's generators release
+    the GIL while they fill, and the draws (~20 ns a normal here) would otherwise take a tenth
+    of the loop's time.
+
+    Parameters
+    ----------
+    seeds : list of int
+        One per run (``sensors.seed``).
+    params : SensorParams
+        Noise parameters (floats or per-run arrays).
+    block : int
+        Ticks per block.
+    blocks : int
+        Blocks the run needs (no block is drawn beyond them).
+    """
+
+    def __init__(self, seeds: list[int], params: Any, block: int, blocks: int) -> None:
+        self._rngs = [np.random.default_rng(seed) for seed in seeds]
+        self._params = params
+        self._block = block
+        self._left = blocks
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="stctv-noise")
+        self._next: Future | None = self._submit()
+
+    def _submit(self) -> Future | None:
+        if self._left == 0:
+            return None
+        self._left -= 1
+        if not _THREADED_NOISE:
+            done: Future = Future()
+            done.set_result(self._draw())
+            return done
+        return self._pool.submit(self._draw)
+
+    def _draw(self) -> tuple[np.ndarray, np.ndarray]:
+        draws = np.empty((len(self._rngs), self._block, 2))
+        for lane, rng in enumerate(self._rngs):
+            rng.standard_normal(out=draws[lane])
+        # Rows of shape (runs,), contiguous: the loop reads one row per tick.
+        return noise_terms(np.ascontiguousarray(draws[:, :, 0].T),
+                           np.ascontiguousarray(draws[:, :, 1].T), self._params)
+
+    def take(self) -> tuple[np.ndarray, np.ndarray]:
+        """The next block: radar noise (m/s) and accelerometer error (m/s^2), (block, runs)."""
+        if self._next is None:
+            raise RuntimeError("no noise block left")
+        current = self._next.result()
+        self._next = self._submit()
+        return current
+
+    def close(self) -> None:
+        """Stop the worker (after the block it may be drawing)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Statistics:
+    """The metrics of ``results.summarize``, gathered tick by tick for all runs.
+
+    They pick values out of the rows (first, last, largest, first after a last excursion) and
+    so equal what ``summarize`` finds in the whole table; the stopping point is interpolated
+    by ``results.stopping_point`` itself, from the two rows around the stop. A run that has
+    ended keeps its last state (the loop freezes it), so its final speed and distance are
+    simply the current ones, and its row time is ``(rows - 1) period`` as in the loop.
+    """
+
+    def __init__(self, lanes: int, slip_target: np.ndarray, period: float) -> None:
+        self.target = slip_target
+        self.period = period
+        self.rows = np.zeros(lanes, dtype=int)
+        nan = np.full(lanes, np.nan)
+        self.va, self.dist = nan.copy(), nan.copy()
+        self.prev_va, self.prev_dist = nan.copy(), nan.copy()
+        self.best_abs = np.full(lanes, -1.0)
+        self.best_slip = nan.copy()
+        # Settling over the controlled rows (results.settling_time):
+        self.any_controlled = np.zeros(lanes, dtype=bool)
+        self.first_controlled_t = nan.copy()
+        self.final_slip = nan.copy()
+        self.any_outside = np.zeros(lanes, dtype=bool)
+        self.pending = np.zeros(lanes, dtype=bool)  # outside the band at the last controlled row
+        self.settled_t = nan.copy()
+        self.all_controlled_once = False
+        self.stop_time: dict[int, tuple[float | None, float | None]] = {}
+
+    def add(self, t: float, va: np.ndarray, slip: np.ndarray, dist: np.ndarray,
+            controlled: Any, active: np.ndarray | None) -> None:
+        """Fold in one row of every run (``active``: the runs still going, None = all)."""
+        # The state arrays are never changed in place, and an ended run's state is frozen:
+        # keeping references is enough for the last and the previous row.
+        self.prev_va, self.prev_dist = self.va, self.dist
+        self.va, self.dist = va, dist
+        # Largest |slip|, its first row (np.argmax in summarize). An ended run's frozen slip
+        # repeats its last row's and cannot be larger: no mask needed.
+        size = np.abs(slip)
+        larger = size > self.best_abs
+        self.best_abs = np.maximum(size, self.best_abs)  # = where(larger, ...), cheaper
+        self.best_slip = np.where(larger, slip, self.best_slip)
+        outside = np.abs(slip - self.target) > SETTLING_BAND
+        if active is None:
+            self.rows += 1
+            if controlled is True or (isinstance(controlled, np.ndarray)
+                                      and _and_of(controlled, axis=None)):
+                # Every run controlled on this row (the usual case): fewer operations.
+                self.settled_t = np.where(self.pending & ~outside, t, self.settled_t)
+                self.pending = outside
+                self.any_outside |= outside
+                if not self.all_controlled_once:
+                    self.first_controlled_t = np.where(self.any_controlled,
+                                                       self.first_controlled_t, t)
+                    self.any_controlled[:] = True
+                    self.all_controlled_once = True
+                self.final_slip = slip
+                return
+        else:
+            self.rows += active
+            controlled = controlled & active
+        inside = controlled & ~outside
+        outside &= controlled
+        self.settled_t = np.where(inside & self.pending, t, self.settled_t)
+        self.pending = (self.pending & ~inside) | outside
+        self.any_outside |= outside
+        self.first_controlled_t = np.where(controlled & ~self.any_controlled, t,
+                                           self.first_controlled_t)
+        self.any_controlled |= controlled
+        self.final_slip = np.where(controlled, slip, self.final_slip)
+
+    def stop(self, stopped: np.ndarray) -> None:
+        """Record where the runs that stopped on this row came to rest."""
+        period = self.period
+        for lane in np.flatnonzero(stopped):
+            tick = int(self.rows[lane]) - 1
+            if tick == 0:
+                t = np.array([tick * period])
+                va = np.array([self.va[lane]])
+                dist = np.array([self.dist[lane]])
+            else:
+                t = np.array([(tick - 1) * period, tick * period])
+                va = np.array([self.prev_va[lane], self.va[lane]])
+                dist = np.array([self.prev_dist[lane], self.dist[lane]])
+            self.stop_time[int(lane)] = stopping_point(t, va, dist)
+
+    def summary(self, lane: int, braking: bool) -> dict[str, Any]:
+        """One run's metrics, keys and order as ``results.summarize``."""
+        target = float(self.target[lane])
+        if not self.any_controlled[lane]:
+            settling = None
+        elif not self.any_outside[lane]:
+            settling = float(self.first_controlled_t[lane])
+        elif self.pending[lane]:
+            settling = None
+        else:
+            settling = float(self.settled_t[lane])
+        summary: dict[str, Any] = {
+            "duration": float((int(self.rows[lane]) - 1) * self.period),
+            "final_speed": float(self.va[lane]),
+            "distance": float(self.dist[lane]),
+            "max_slip": float(self.best_slip[lane]),
+            "slip_target": target,
+            "settling_time": settling,
+            "final_slip": float(self.final_slip[lane]) if self.any_controlled[lane] else None,
+        }
+        if braking:
+            stop_time, stop_distance = self.stop_time.get(lane, (None, None))
+            summary["stop_time"] = stop_time
+            summary["stop_distance"] = stop_distance
+        return summary
+
+
+# ------------------------------------------------------------------------------------------
+# Sweeps
+# ------------------------------------------------------------------------------------------
+
+
+def sweep(
+    base: Mapping[str, Any],
+    grid: Mapping[str, Sequence[object]],
+    source: str = "<sweep>",
+    progress: Callable[[float], None] | None = None,
+) -> list[tuple[dict[str, object], dict[str, Any]]]:
+    """Run the Cartesian product of dotted-key settings on a parsed scenario.
+
+    Every combination is built as ``scenario_from_dict(apply_overrides(base, settings))`` and
+    validated before any run starts, so a bad value stops the sweep with the same one-line
+    :class:`~stctv_bullet.scenario.ScenarioError` as ``--set`` on a single run. Then all run
+    in one :func:`run_batch`.
+
+    Order: the keys in the order of ``grid``, the last varying fastest (nested loops with the
+    first key outermost), each key's values in the order given. So
+    ``{"controller.eta": [8000, 16000], "sensors.seed": [1, 2, 3]}`` runs
+    (8000, 1), (8000, 2), (8000, 3), (16000, 1), ...
+
+    Parameters
+    ----------
+    base : mapping
+        The parsed scenario file (``scenario.read_scenario_dict(path)``), not modified.
+    grid : mapping of str to sequence
+        ``"table.key"`` to the values to try, e.g. ``{"terrain.kw": [0.02, 0.25]}``.
+    source : str
+        Named in error messages and kept as each scenario's ``source`` (the file's path).
+    progress : callable, optional
+        As for :func:`run_batch`.
+
+    Returns
+    -------
+    list of (dict, dict)
+        Per combination: its settings (key to value) and its run's summary.
+
+    Raises
+    ------
+    ScenarioError
+        A key that is not ``table.key``, a key without values, or a value not allowed.
+    """
+    keys = list(grid)
+    value_lists = []
+    for key in keys:
+        values = grid[key]
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+            raise ScenarioError(source, f"sweep values of {key!r} must be a list, "
+                                        f"not {type(values).__name__}")
+        if len(values) == 0:
+            raise ScenarioError(source, f"sweep key {key!r} has no values")
+        value_lists.append(list(values))
+    settings = [dict(zip(keys, combo)) for combo in itertools.product(*value_lists)]
+    scenarios = [scenario_from_dict(apply_overrides(dict(base), combo), source)
+                 for combo in settings]
+    result = run_batch(scenarios, progress=progress)
+    return list(zip(settings, result.summaries))
+
+
+def _cell(value: object) -> str:
+    """A CSV cell: empty for None, floats exact (``repr``), booleans as TOML writes them."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return format_number(value)
+    return str(value)
+
+
+def sweep_csv_text(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]]) -> str:
+    """The CSV of a sweep: a units comment line, a header, one line per combination.
+
+    Columns: the swept keys (in the order of the first combination), then :data:`METRIC_UNITS`
+    (``stop_time`` and ``stop_distance`` are empty for driving runs, ``settling_time`` and
+    ``final_slip`` when never settled or not controlled).
+    """
+    keys = list(rows[0][0]) if rows else []
+    metrics = list(METRIC_UNITS)
+    units = ", ".join(f"{m} [{u}]" for m, u in METRIC_UNITS.items() if u)
+    out = io.StringIO()
+    out.write(f"# stctv-bullet sweep, analytic engine; units: {units}\n")
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(keys + metrics)
+    for settings, summary in rows:
+        writer.writerow([_cell(settings.get(k)) for k in keys]
+                        + [_cell(summary.get(m)) for m in metrics])
+    return out.getvalue()
+
+
+def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]],
+                    path: str | Path) -> Path:
+    """Write :func:`sweep_csv_text` to ``path`` atomically; return the path.
+
+    Parameters
+    ----------
+    rows : sequence of (dict, dict)
+        What :func:`sweep` returns.
+    path : str or Path
+        The CSV file; its folder must exist.
+    """
+    path = Path(path)
+    atomic_write_text(path, sweep_csv_text(rows))
+    return path

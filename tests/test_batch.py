@@ -1,0 +1,290 @@
+"""Batch runs of the analytic engine: the same results as single runs, sweeps and their CSV."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, shipped
+from stctv_bullet import batch
+from stctv_bullet.batch import (
+    BATCH_COLUMNS,
+    METRIC_UNITS,
+    run_batch,
+    stack_params,
+    sweep,
+    write_sweep_csv,
+)
+from stctv_bullet.loop import run_closed_loop
+from stctv_bullet.params import Scenario, SensorParams, TerrainParams, VehicleParams
+from stctv_bullet.plants import analytic
+from stctv_bullet.plants.analytic import AnalyticPlant
+from stctv_bullet.results import COLUMN_UNITS
+from stctv_bullet.scenario import ScenarioError, read_scenario_dict, scenario_from_dict
+from stctv_bullet.sensors import Encoder
+from stctv_bullet.terrain import (
+    _ScalarOps,
+    compaction_resistance,
+    motion_resistance,
+    per_element,
+    tractive_force,
+)
+
+#: The bar for "identical to a single run" (the batch is in fact bit-identical).
+REL = 1e-12
+
+
+def single(scenario: Scenario):
+    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+
+
+def changed(scenario: Scenario, **tables: dict) -> Scenario:
+    """The scenario with some fields of some of its tables changed."""
+    for table, fields in tables.items():
+        scenario = replace(scenario, **{table: replace(getattr(scenario, table), **fields)})
+    return scenario
+
+
+def mixed_runs(ideal: bool) -> list[Scenario]:
+    """Driving and braking, controller on and off, "peak" targets, both estimators, varied
+    vehicle, terrain, gains, initial state and seeds: every lane differs in several ways."""
+    accel = shipped("accel_frozen_snow", ideal)
+    brake = shipped("brake_frozen_snow", ideal)
+    return [
+        accel,
+        changed(accel, controller=dict(eta=8000.0, lam=5.0), sensors=dict(seed=7)),
+        shipped("accel_frozen_snow_no_tc", ideal),
+        brake,
+        changed(shipped("brake_frozen_snow_no_tc", ideal), sensors=dict(seed=3)),
+        # the literature snow's peak near 2 % slip with the model estimator: a chattering,
+        # chaotic loop, where any difference in the last bit would grow to the percent
+        changed(accel, controller=dict(slip_target="peak", estimator="model"),
+                terrain=dict(kw=0.022)),
+        changed(brake, controller=dict(slip_target="peak"), vehicle=dict(mass=9000.0),
+                initial=dict(va=12.0, vt=12.0), sensors=dict(seed=11)),
+        changed(accel, terrain=dict(c=800.0, phi_deg=25.0, kr=0.5), driver=dict(torque=7000.0),
+                controller=dict(lam=0.0, eta=3000.0, phi0=100.0), sensors=dict(seed=5)),
+    ]
+
+
+def assert_same_summary(got: dict, expected: dict) -> None:
+    assert got.keys() == expected.keys()
+    for key, value in expected.items():
+        if isinstance(value, float):
+            assert isinstance(got[key], float), key
+            assert got[key] == pytest.approx(value, rel=REL, abs=0.0), key
+        else:
+            assert got[key] == value, key
+
+
+def assert_same_trajectory(got: dict, expected: dict) -> None:
+    assert set(got) == set(expected)
+    for name, column in expected.items():
+        assert len(got[name]) == len(column), name
+        np.testing.assert_allclose(got[name], column, rtol=REL, atol=0.0, err_msg=name)
+
+
+@pytest.mark.parametrize("ideal", [True, False])
+def test_batch_equals_single_runs(ideal: bool) -> None:
+    """Full 5 s closed loops: every summary metric, and whole trajectories of a few runs."""
+    scenarios = mixed_runs(ideal)
+    result = run_batch(scenarios, trajectories=True)
+    for index, scenario in enumerate(scenarios):
+        alone = single(scenario)
+        assert_same_summary(result.summaries[index], alone.summary())
+        assert result.rows[index] == len(alone.trajectory)
+        if index in (0, 3, 5):
+            assert_same_trajectory(result.trajectory(index), alone.trajectory.as_dict())
+    statuses = set(result.status)
+    assert statuses == {"completed", "stopped"}  # both kinds of ending are in the mix
+
+
+def test_a_run_that_stops_does_not_disturb_the_others() -> None:
+    accel = changed(shipped("accel_frozen_snow", False), run=dict(duration=1.5))
+    brake = changed(shipped("brake_frozen_snow", False), initial=dict(va=1.0, vt=1.0),
+                    run=dict(duration=1.5))
+    together = run_batch([accel, brake], trajectories=True)
+    alone = run_batch([accel], trajectories=True)
+    assert together.status == ["completed", "stopped"]
+    assert together.rows[1] < together.rows[0] == alone.rows[0]
+    assert together.summaries[0] == alone.summaries[0]
+    for name, column in alone.trajectory(0).items():
+        assert np.array_equal(together.trajectory(0)[name], column), name
+    assert together.summaries[1]["stop_time"] is not None
+    assert_same_summary(together.summaries[1], single(brake).summary())
+
+
+def test_seeds_give_different_runs_each_its_own() -> None:
+    base = changed(shipped("accel_frozen_snow", False), run=dict(duration=1.0))
+    runs = [changed(base, sensors=dict(seed=seed)) for seed in (1, 2, 3)]
+    result = run_batch(runs)
+    speeds = [s["final_speed"] for s in result.summaries]
+    assert len(set(speeds)) == 3
+    assert_same_summary(result.summaries[1], single(runs[1]).summary())
+
+
+def test_runs_of_different_time_bases_are_grouped() -> None:
+    accel = shipped("accel_frozen_snow", True)
+    runs = [changed(accel, run=dict(duration=0.4)),
+            changed(shipped("brake_frozen_snow", False), run=dict(duration=0.3)),
+            changed(accel, run=dict(duration=0.4, control_rate=500.0)),
+            changed(accel, run=dict(duration=0.3), sensors=dict(ideal=False))]
+    result = run_batch(runs, trajectories=["t", "slip"])
+    for index, scenario in enumerate(runs):
+        alone = single(scenario)
+        assert_same_summary(result.summaries[index], alone.summary())
+        np.testing.assert_array_equal(result.trajectory(index)["slip"],
+                                      alone.trajectory.column("slip"))
+    assert list(result.rows) == [401, 301, 201, 301]
+    assert result.units == {"t": "s", "slip": "-"}
+
+
+def test_bad_arguments_are_refused() -> None:
+    with pytest.raises(ValueError, match="at least one"):
+        run_batch([])
+    with pytest.raises(ValueError, match="unknown trajectory column"):
+        run_batch([shipped("accel_frozen_snow", True)], trajectories=["speed"])
+    with pytest.raises(ValueError, match="without|trajectories"):
+        run_batch([changed(shipped("accel_frozen_snow", True),
+                           run=dict(duration=0.01))]).trajectory(0)
+
+
+def test_a_run_that_diverges_ends_as_alone(monkeypatch) -> None:
+    """A plant made to give NaN at t = 0.2 s in one run: that run ends "diverged" with the
+    single run's message and rows, the other goes on untouched."""
+    original = analytic.rk4_step
+    calls = [0]
+
+    def failing(*args, **kwargs):
+        va, vt, dist, angle = original(*args, **kwargs)
+        calls[0] += 1
+        model = args[7]
+        if calls[0] >= 200:  # one step per tick: from the 200th step on
+            va = va * np.where(np.asarray(model.mass) == 11_341.0, math.nan, 1.0)
+            va = float(va) if np.ndim(va) == 0 else va
+        return va, vt, dist, angle
+
+    base = changed(shipped("accel_frozen_snow", False), run=dict(duration=0.5))
+    doomed = changed(base, vehicle=dict(mass=11_341.0))
+    monkeypatch.setattr(analytic, "rk4_step", failing)
+    alone = single(doomed)
+    calls[0] = 0
+    monkeypatch.setattr(batch, "rk4_step", failing)
+    result = run_batch([doomed, base])
+    assert alone.status == "diverged" and "non-finite state va=nan" in alone.reason
+    assert_same_summary(result.summaries[0], alone.summary())
+    assert result.rows[0] == len(alone.trajectory) == 200
+    monkeypatch.setattr(analytic, "rk4_step", original)
+    assert_same_summary(result.summaries[1], single(base).summary())
+
+
+def test_sweep_runs_the_cartesian_product_in_order() -> None:
+    base = read_scenario_dict(ROOT / "scenarios" / "accel_frozen_snow.toml")
+    grid = {"scenario.duration": [0.3], "initial.torque": [4000.0, 5800.0],
+            "sensors.seed": [1, 2, 3]}
+    rows = sweep(base, grid, source="accel_frozen_snow.toml")
+    # documented order: the last key varies fastest
+    assert [settings for settings, _ in rows] == [
+        {"scenario.duration": 0.3, "initial.torque": torque, "sensors.seed": seed}
+        for torque in (4000.0, 5800.0) for seed in (1, 2, 3)]
+    expected = scenario_from_dict({**base, "scenario": {**base["scenario"], "duration": 0.3},
+                                   "initial": {**base["initial"], "torque": 5800.0},
+                                   "sensors": {**base["sensors"], "seed": 2}},
+                                  "accel_frozen_snow.toml")
+    assert_same_summary(rows[4][1], single(expected).summary())
+    assert len({summary["final_speed"] for _, summary in rows}) == 6
+
+
+def test_sweep_refuses_a_bad_value_before_running() -> None:
+    base = read_scenario_dict(ROOT / "scenarios" / "accel_frozen_snow.toml")
+    with pytest.raises(ScenarioError) as err:
+        sweep(base, {"scenario.duration": [0.1], "controller.eta": [8000.0, -5.0]},
+              source="runs/base.toml")
+    message = str(err.value)
+    assert "\n" not in message and "[controller] eta" in message and "-5.0" in message
+    assert err.value.key == "controller.eta"
+    for grid in ({"eta": [1.0]}, {"controller.eta": []}, {"controller.eta": 8000.0},
+                 {"controller.eta": "8000"}):
+        with pytest.raises(ScenarioError):
+            sweep(base, grid)
+
+
+def test_sweep_csv_has_one_row_per_combination(tmp_path) -> None:
+    base = read_scenario_dict(ROOT / "scenarios" / "brake_frozen_snow.toml")
+    grid = {"scenario.duration": [0.2], "controller.enabled": [True, False],
+            "controller.slip_target": [-0.2, "peak"]}
+    rows = sweep(base, grid)
+    path = write_sweep_csv(rows, tmp_path / "sweep.csv")
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("#") and "final_speed [m/s]" in lines[0]
+    table = list(csv.reader(lines[1:]))
+    assert table[0] == list(grid) + list(METRIC_UNITS)
+    assert len(table) - 1 == len(rows) == 4
+    header = table[0]
+    for (settings, summary), line in zip(rows, table[1:]):
+        cell = dict(zip(header, line))
+        assert cell["controller.enabled"] == ("true" if settings["controller.enabled"] else "false")
+        assert float(cell["final_speed"]) == summary["final_speed"]
+        assert cell["stop_time"] == ""  # not stopped within 0.2 s
+        assert cell["status"] == "completed"
+
+
+def test_batch_produces_every_column_of_the_loop() -> None:
+    assert set(COLUMN_UNITS) <= set(BATCH_COLUMNS)
+
+
+def test_transcendentals_of_the_state_are_numpys_on_both_paths() -> None:
+    """The scalar path's tanh and expm1 are numpy's (bit for bit what arrays get), and the
+    saturation shortcuts return exactly what numpy would."""
+    rng = np.random.default_rng(4)
+    for fn, values in ((_ScalarOps.tanh, rng.uniform(-25.0, 25.0, 2000)),
+                       (_ScalarOps.expm1, rng.uniform(-60.0, 1.0, 2000))):
+        name = "tanh" if fn is _ScalarOps.tanh else "expm1"
+        vectorised = getattr(np, name)(values)
+        assert [fn(x) for x in values.tolist()] == vectorised.tolist(), name
+    saturated = np.concatenate([np.linspace(19.1, 40.0, 10_001), [1e3, 1e300, np.inf]])
+    assert np.all(np.tanh(saturated) == 1.0) and np.all(np.tanh(-saturated) == -1.0)
+    assert np.all(np.expm1(-np.linspace(37.5, 800.0, 10_001)) == -1.0)
+
+
+def test_array_dataclasses_give_each_run_its_scalar_result() -> None:
+    vehicles = [VehicleParams(mass=m, track_width=b) for m, b in ((11_340.0, 0.38),
+                                                                  (9_000.0, 0.40),
+                                                                  (13_000.0, 0.36))]
+    terrains = [TerrainParams(), TerrainParams(kw=0.022, phi_deg=25.0),
+                TerrainParams(c=800.0, kr=0.5, n=1.2)]
+    vehicle, terrain = stack_params(vehicles), stack_params(terrains)
+    assert isinstance(vehicle.mass, np.ndarray) and vehicle.r == 0.245
+    slips = np.array([0.2, -0.05, 1e-5])
+    speeds = np.array([3.0, 0.05, 12.0])
+    assert tractive_force(slips, vehicle.weight, vehicle, terrain).tolist() == [
+        tractive_force(float(i), v.weight, v, t) for i, v, t in zip(slips, vehicles, terrains)]
+    assert motion_resistance(speeds, vehicle, terrain).tolist() == [
+        motion_resistance(float(x), v, t) for x, v, t in zip(speeds, vehicles, terrains)]
+    assert compaction_resistance(vehicle.weight, vehicle, terrain).tolist() == [
+        compaction_resistance(v.weight, v, t) for v, t in zip(vehicles, terrains)]
+    assert terrain.tan_phi.tolist() == [t.tan_phi for t in terrains]
+    assert per_element(pow, np.array([2.0, 3.0]), 0.7).tolist() == [2.0 ** 0.7, 3.0 ** 0.7]
+
+
+def test_encoder_on_arrays_is_each_runs_encoder() -> None:
+    """One array encoder (per-run resolution and windows) reads as the scalar encoders do."""
+    params = [SensorParams(), SensorParams(encoder_counts=500, encoder_min_counts=2),
+              SensorParams(encoder_min_window=0.005, encoder_max_window=0.05)]
+    stacked = stack_params(params)
+    fields = ("encoder_counts", "encoder_min_window", "encoder_max_window", "encoder_min_counts")
+    array = Encoder(*(getattr(stacked, f) for f in fields), period=0.001)
+    scalars = [Encoder(*(getattr(p, f) for f in fields)) for p in params]
+    rng = np.random.default_rng(9)
+    omega = np.array([0.3, 8.0, 45.0])
+    theta = np.zeros(3)
+    for k in range(400):
+        theta = theta + omega * 0.001 * rng.uniform(0.5, 1.5, 3)
+        got = array.read(k * 0.001, theta)
+        assert got.tolist() == [e.read(k * 0.001, float(x)) for e, x in zip(scalars, theta)]
+    with pytest.raises(ValueError, match="once per control period"):
+        scalars[0].read(0.5, 1.0)
