@@ -209,6 +209,56 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def parse_sweep_assignment(text: str) -> tuple[str, list[Any]]:
+    """``table.key=v1,v2,...`` -> (``"table.key"``, [v1, v2, ...]), each value read as TOML."""
+    key, sep, values = text.partition("=")
+    if not sep or "." not in key or not values.strip():
+        raise CliError(f"--set {text!r}: expected table.key=v1,v2,..., e.g. "
+                       "controller.lam=4,8,16")
+    return key.strip(), [parse_value(v.strip()) for v in values.split(",")]
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``sweep``: a grid of parameter sets on the analytic engine, one summary row each."""
+    from .batch import sweep, write_sweep_csv
+    from .runner import OutputError, prepare_output_dir
+    from .scenario import ScenarioError, find_scenario, read_scenario_dict
+
+    if not args.set:
+        raise CliError("sweep needs at least one --set table.key=v1,v2,...")
+    grid = dict(parse_sweep_assignment(text) for text in args.set)
+    try:
+        path = find_scenario(args.scenario)
+        base = read_scenario_dict(path)
+        name = base.get("scenario", {}).get("name", path.stem) if isinstance(
+            base.get("scenario"), dict) else path.stem
+        out = Path(args.out) if args.out else Path("results") / f"{name}_sweep.csv"
+        prepare_output_dir(out.parent)
+        from tqdm import tqdm
+
+        # Simulated seconds of the batch (all parameter sets advance together).
+        bar = tqdm(total=None, unit="s", delay=1.0, file=sys.stderr, disable=None, leave=False,
+                   desc=f"sweep {name}", bar_format="{desc}: {n:.2f} s simulated [{elapsed}]")
+        last = [0.0]
+
+        def progress(t: float) -> None:
+            if t - last[0] >= 0.05 or t < last[0]:
+                bar.update(max(t - last[0], 0.0))
+                last[0] = t
+
+        try:
+            rows = sweep(base, grid, source=str(path), progress=progress)
+        finally:
+            bar.close()
+    except ScenarioError as err:
+        raise CliError(str(err)) from None
+    except OutputError as err:
+        raise CliError(str(err)) from None
+    write_sweep_csv(rows, out)
+    print(f"wrote {out} ({len(rows)} runs)")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """``bench``: the speed of both engines against the physics engine's own limit."""
     from .bench import run_benchmark
@@ -269,6 +319,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="terrain preset (default frozen_snow)")
     p_ter.add_argument("--out", help="folder (default results/terrain/<preset>/)")
     p_ter.set_defaults(func=cmd_terrain)
+
+    p_sweep = sub.add_parser(
+        "sweep", help="run a grid of parameter sets at once (analytic engine), one CSV")
+    p_sweep.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                         help=f"scenario name or .toml path (default {DEFAULT_SCENARIO})")
+    p_sweep.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=V1,V2,...",
+                         help="values of a key to sweep; several --set make a Cartesian grid")
+    p_sweep.add_argument("--out", help="CSV file (default results/<scenario>_sweep.csv)")
+    p_sweep.set_defaults(func=cmd_sweep)
 
     p_bench = sub.add_parser("bench", help="benchmark both engines (not a test)")
     p_bench.add_argument("--out", help="JSON file to write the figures to")

@@ -129,3 +129,40 @@ def test_gui_without_a_display_is_a_clear_error(tmp_path: Path, monkeypatch, cap
     assert main(["run", "--gui", "--out", str(out)]) == 2
     assert "display" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_sweep_writes_one_row_per_combination_equal_to_single_runs(tmp_path: Path) -> None:
+    out = tmp_path / "sweep.csv"
+    assert main(["sweep", "accel_frozen_snow", "--set", "controller.lam=4,16",
+                 "--set", "sensors.seed=1,2,3", "--set", "scenario.duration=1.0",
+                 "--out", str(out)]) == 0
+    lines = [line for line in out.read_text().splitlines() if not line.startswith("#")]
+    header = lines[0].split(",")
+    assert header[:3] == ["controller.lam", "sensors.seed", "scenario.duration"]
+    rows = [dict(zip(header, line.split(","))) for line in lines[1:]]
+    assert len(rows) == 6
+    assert [(r["controller.lam"], r["sensors.seed"]) for r in rows] == [
+        ("4", "1"), ("4", "2"), ("4", "3"), ("16", "1"), ("16", "2"), ("16", "3")]
+    # the same combination as a single run
+    single = tmp_path / "single"
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--out", str(single),
+                 "--set", "controller.lam=16", "--set", "sensors.seed=2",
+                 "--set", "scenario.duration=1.0"]) == 0
+    summary = json.loads((single / "summary.json").read_text())["metrics"]
+    assert float(rows[4]["final_speed"]) == summary["final_speed"]
+    assert float(rows[4]["distance"]) == summary["distance"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--set", "controller.lam=4,-1"], ["lam", ">= 0"]),
+    (["--set", "controller.lam"], ["table.key=v1,v2"]),
+    ([], ["--set"]),
+])
+def test_sweep_bad_input(args: list[str], words: list[str], tmp_path: Path, capsys) -> None:
+    out = tmp_path / "sweep.csv"
+    assert main(["sweep", "accel_frozen_snow", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err
+    for word in words:
+        assert word in err
+    assert not out.exists()
