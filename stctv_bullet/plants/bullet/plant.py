@@ -56,6 +56,8 @@ TILT_MAX = math.radians(45.0)
 #: Longest time without any wheel contact before the vehicle counts as having left the
 #: ground (s): a jump off a bump lasts less.
 AIRBORNE_TIME_MAX = 0.2
+#: Physics step of the settling before t = 0 (s), when the run's own step is finer.
+SETTLE_STEP = 0.005
 #: Torque of the test rig's motors that hold a sprocket's speed (N m): 100x the drive limit.
 HOLD_TORQUE = 1.0e6
 #: Coefficient of friction of the ground plane; Bullet multiplies it with the wheel's (-).
@@ -265,11 +267,23 @@ class BulletPlant:
         self._gear_error = 0.0
         self._sense()
         self._prev_kinematics = (self._rot, self._lin, self._ang)
-        # Settle with critically damped bars, no drive; the clock stays at 0 meanwhile.
-        settle_steps = round(self._scenario.bullet.settle_time / self._dt)
+        # Settle with critically damped bars, no drive; the clock stays at 0 meanwhile. The
+        # settling needs no fine time step (nothing moves but the suspension, at ~2.6 Hz):
+        # SETTLE_STEP is a fifth of the cost of settling at 1 kHz.
+        settle_dt = max(self._dt, SETTLE_STEP)
+        settle_steps = round(self._scenario.bullet.settle_time / settle_dt)
         damping = self._layout.torsion_critical_damping
-        for _ in range(settle_steps):
-            self._step(0.0, 0.0, damping)
+        run_dt, self._dt = self._dt, settle_dt
+        pb.setPhysicsEngineParameter(fixedTimeStep=settle_dt, physicsClientId=c)
+        try:
+            for _ in range(settle_steps):
+                self._step(0.0, 0.0, damping)
+        finally:
+            self._dt = run_dt
+            pb.setPhysicsEngineParameter(fixedTimeStep=run_dt, physicsClientId=c)
+        # One step at the run's own step: Bullet reports contact forces as the last step's
+        # impulses over the current step, so the loads must come from a step of this size.
+        self._step(0.0, 0.0, damping)
         init = self._scenario.initial
         v = self._vehicle
         hx, hy = self._hx, self._hy
