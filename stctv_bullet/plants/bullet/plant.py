@@ -492,6 +492,11 @@ class BulletPlant:
         for side in range(len(SIDES)):
             forces += contiguous_piece_forces(
                 damped[side], edges, loads[side * per_side:(side + 1) * per_side], width, terrain)
+        # Moment about the pivot axis a of F = f h (h the heading, horizontal) at lever d:
+        # a . (d x F) = f [dz (ay hx - ax hy) + az (dx hy - dy hx)].
+        lever_z = ay * hx - ax * hy
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        p0, p1, p2 = pos
         for slot, ((link, side, x0, x1), force, point, pivot) in enumerate(
             zip(self._wheel_pieces, forces, contact, self._pivots)
         ):
@@ -499,14 +504,14 @@ class BulletPlant:
                 arm_torques[slot] = 0.0
                 continue
             traction += force
-            fx, fy = force * hx, force * hy
-            apply_force(body, link, (fx, fy, 0.0), point, world, physicsClientId=c)
+            apply_force(body, link, (force * hx, force * hy, 0.0), point, world,
+                        physicsClientId=c)
             # Lever from the pivot (hull-fixed, rotated into the world) to the contact point.
-            dx = point[0] - (pos[0] + m[0] * pivot[0] + m[1] * pivot[1] + m[2] * pivot[2])
-            dy = point[1] - (pos[1] + m[3] * pivot[0] + m[4] * pivot[1] + m[5] * pivot[2])
-            dz = point[2] - (pos[2] + m[6] * pivot[0] + m[7] * pivot[1] + m[8] * pivot[2])
-            moment = ax * (-dz * fy) + ay * (dz * fx) + az * (dx * fy - dy * fx)
-            arm_torques[slot] = -moment
+            qx, qy, qz = pivot
+            dx = point[0] - (p0 + m0 * qx + m1 * qy + m2 * qz)
+            dy = point[1] - (p1 + m3 * qx + m4 * qy + m5 * qz)
+            dz = point[2] - (p2 + m6 * qx + m7 * qy + m8 * qz)
+            arm_torques[slot] = -force * (dz * lever_z + az * (dx * hy - dy * hx))
         # Motion resistance: compaction and running gear on the hull at the centre of pressure
         # (ground level: no spin torque on the track, the right pitching moment), air drag at the
         # hull's centre of mass. Same terrain functions and rest smoothing as the analytic plant.
