@@ -38,9 +38,9 @@ import pybullet_data
 
 from ...params import GRAVITY, Scenario
 from ...terrain import (
+    TerrainModel,
     aerodynamic_resistance,
     contiguous_piece_forces,
-    motion_resistance,
     slip_ratio,
     sprocket_friction,
 )
@@ -147,6 +147,7 @@ class BulletPlant:
         # Sensor mounts relative to the hull link's frame (its centre of mass).
         self._speed_sensor = (sp[0] - hull[0], sp[1] - hull[1], sp[2] - hull[2])
         self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
+        self._resistance_model = TerrainModel(self._vehicle, self._terrain)
         self._sigma = self._scenario.bullet.relaxation_length
         self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
         self._slip_damping_time = critical_slip_damping_time(self._scenario)
@@ -515,10 +516,14 @@ class BulletPlant:
         # Motion resistance: compaction and running gear on the hull at the centre of pressure
         # (ground level: no spin torque on the track, the right pitching moment), air drag at the
         # hull's centre of mass. Same terrain functions and rest smoothing as the analytic plant.
+        # The compaction term takes the vehicle's weight, as on the paper's plant, so its
+        # state-independent terms are computed once per run. The wheels' total load stays
+        # within 4 % of M g (pitch and heave); on both presets the sinkage is at the snow's
+        # depth and Rc does not depend on the load at all; where it would (Rc ~ W^((n+1)/n))
+        # by at most ~30 N, 0.1 % of the traction.
         va = self._va_cm
-        total_load = self._load_total
         drag = aerodynamic_resistance(va, v)
-        ground = motion_resistance(va, v, terrain, total_load) - drag if total_load > 0.0 else 0.0
+        ground = self._resistance_model.resistance(va) - drag if self._load_total > 0.0 else 0.0
         if ground != 0.0:
             pb.applyExternalForce(body, -1, (-ground * hx, -ground * hy, 0.0), self._pressure_centre, pb.WORLD_FRAME, physicsClientId=c)
         if drag != 0.0:
