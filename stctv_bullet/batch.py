@@ -7,7 +7,7 @@ settings on a parsed scenario file and runs it; :func:`write_sweep_csv` writes o
 combination.
 
 There is no second copy of the physics or of the controller here: the batch calls the very
-functions the single run calls (``plants.analytic.rk4_step``, ``sensors.Encoder``,
+functions the single run calls (``plants.analytic.stable_rk4_step``, ``sensors.Encoder``,
 ``estimators.estimate_state``, ``controller.control_torque``, ``actuator.actuator_step``, ...),
 which work on floats and on arrays alike. What differs from run to run is given to them as
 "array dataclasses" (a :class:`~stctv_bullet.params.VehicleParams` whose ``mass`` is an array,
@@ -53,7 +53,7 @@ from .controller import (
 )
 from .estimators import ESTIMATORS, GroundSpeedFilter, estimate_state
 from .params import Scenario
-from .plants.analytic import PlantModel, plant_forces, rk4_step, vehicle_acceleration
+from .plants.analytic import PlantModel, plant_forces, stable_rk4_step, vehicle_acceleration
 from .plants.base import PlantDivergence
 from .results import (
     COLUMN_UNITS,
@@ -422,8 +422,8 @@ class _Group:
                         holding = None  # no run brakes: skip the brake-lock test
                     new = (va, vt, dist, angle)
                     for step in range(self.steps):
-                        new = rk4_step(*new, drive, holding, self.dt, plant,
-                                       forces if step == 0 else None)
+                        new = stable_rk4_step(*new, drive, holding, self.dt, plant,
+                                              forces if step == 0 else None)
                     steps_done += self.steps
                     # One sum screens all runs; a non-finite one is looked at run by run.
                     if not math.isfinite(_sum_of(new[0] + new[1] + new[2] + new[3], axis=None)):

@@ -163,3 +163,25 @@ def test_peak_target_uses_the_terrains_peak() -> None:
     result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
     assert result.slip_target == pytest.approx(peak_slip(scenario.vehicle, scenario.terrain))
     assert result.trajectory.column("slip")[-1] == pytest.approx(result.slip_target, abs=0.005)
+
+
+@pytest.mark.parametrize("driver, initial", [(10_000.0, 0.0), (3_000.0, 0.0), (3_000.0, 500.0)])
+def test_start_from_rest_with_little_torque_is_not_held_by_the_integrator(
+        driver: float, initial: float) -> None:
+    """At rest the slip refers to the 0.1 m/s floor and the traction is stiff (3 100 1/s on
+    frozen snow): a plain 1 ms RK4 step rings in a limit cycle that holds the vehicle at rest.
+    The stable substeps reach what a 4x finer step gives."""
+    from stctv_bullet.params import DriverParams
+    from stctv_bullet.plants.analytic import PlantModel, stable_substeps
+
+    scenario = replace(shipped("accel_frozen_snow", True), driver=DriverParams(driver),
+                       initial=InitialState(torque=initial))
+    model = PlantModel(scenario.vehicle, scenario.terrain)
+    assert stable_substeps(0.0, 0.0, 0.001, model) == 2
+    assert stable_substeps(5.0, 6.0, 0.001, model) == 1
+    coarse = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+    fine_scenario = replace(scenario, run=replace(scenario.run, dt=0.00025))
+    fine = run_closed_loop(fine_scenario, AnalyticPlant(fine_scenario), "analytic")
+    assert coarse.summary()["final_speed"] > 5.0
+    assert coarse.summary()["final_speed"] == pytest.approx(fine.summary()["final_speed"],
+                                                            rel=1e-3)

@@ -156,7 +156,7 @@ def test_bad_arguments_are_refused() -> None:
 def test_a_run_that_diverges_ends_as_alone(monkeypatch) -> None:
     """A plant made to give NaN at t = 0.2 s in one run: that run ends "diverged" with the
     single run's message and rows, the other goes on untouched."""
-    original = analytic.rk4_step
+    original = analytic.stable_rk4_step
     calls = [0]
 
     def failing(*args, **kwargs):
@@ -170,15 +170,15 @@ def test_a_run_that_diverges_ends_as_alone(monkeypatch) -> None:
 
     base = changed(shipped("accel_frozen_snow", False), run=dict(duration=0.5))
     doomed = changed(base, vehicle=dict(mass=11_341.0))
-    monkeypatch.setattr(analytic, "rk4_step", failing)
+    monkeypatch.setattr(analytic, "stable_rk4_step", failing)
     alone = single(doomed)
     calls[0] = 0
-    monkeypatch.setattr(batch, "rk4_step", failing)
+    monkeypatch.setattr(batch, "stable_rk4_step", failing)
     result = run_batch([doomed, base])
     assert alone.status == "diverged" and "non-finite state va=nan" in alone.reason
     assert_same_summary(result.summaries[0], alone.summary())
     assert result.rows[0] == len(alone.trajectory) == 200
-    monkeypatch.setattr(analytic, "rk4_step", original)
+    monkeypatch.setattr(analytic, "stable_rk4_step", original)
     assert_same_summary(result.summaries[1], single(base).summary())
 
 
@@ -288,3 +288,20 @@ def test_encoder_on_arrays_is_each_runs_encoder() -> None:
         assert got.tolist() == [e.read(k * 0.001, float(x)) for e, x in zip(scalars, theta)]
     with pytest.raises(ValueError, match="once per control period"):
         scalars[0].read(0.5, 1.0)
+
+
+def test_runs_with_different_numbers_of_stable_substeps_match_their_single_runs() -> None:
+    """Near rest each run cuts its step into its own number of RK4 substeps (2 on frozen snow,
+    ~20 on the literature's stiffer snow); in a batch the others wait, so nothing changes."""
+    from stctv_bullet.params import TERRAIN_PRESETS
+
+    base = changed(shipped("accel_frozen_snow", False), run=dict(duration=1.0))
+    lanes = [
+        base,
+        changed(base, initial=dict(torque=0.0)),
+        replace(changed(base, initial=dict(torque=0.0)), terrain=TERRAIN_PRESETS["snow_literature"]),
+        changed(base, initial=dict(va=3.0, vt=3.5)),
+    ]
+    result = run_batch(lanes)
+    for k, lane in enumerate(lanes):
+        assert_same_summary(result.summaries[k], single(lane).summary())

@@ -18,8 +18,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from ..params import Scenario, VehicleParams
-from ..terrain import Number, TerrainModel, TerrainParams
+from ..terrain import Number, TerrainModel, TerrainParams, _denominator
+
+#: Slip (-) at which the traction curve's slope at the origin is sampled.
+SLOPE_PROBE_SLIP = 1.0e-6
 from .base import PlantDivergence, PlantState
 
 
@@ -51,7 +56,7 @@ class PlantModel:
         ``r / Jw`` (1/(kg m)): how one sprocket's torque speeds its track up.
     """
 
-    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "_friction_rate")
+    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "slip_stiffness", "_friction_rate")
 
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None) -> None:
         self.terrain = TerrainModel(vehicle, terrain, xp=xp)
@@ -62,6 +67,10 @@ class PlantModel:
         self.b3 = vehicle.r / vehicle.jw
         # Tw(vt) r / Jw = b3 Tw0 tanh(vt / 0.1): the tanh factor from the terrain module.
         self._friction_rate = self.b3 * vehicle.tw0
+        #: dH/di at zero slip (N), the traction curve's steepest slope (it is concave beyond).
+        probe = SLOPE_PROBE_SLIP if self.xp is not np else np.full(
+            np.shape(self.terrain.weight) or (1,), SLOPE_PROBE_SLIP)
+        self.slip_stiffness = self.terrain.traction(probe) / SLOPE_PROBE_SLIP
 
     def drive_rate(self, torque: Number) -> Number:
         """``r T / Jw`` (m/s^2): the track acceleration one sprocket's torque gives."""
@@ -164,6 +173,57 @@ def rk4_step(
     return va_new, vt_new, distance, angle
 
 
+#: Largest |lambda h| an RK4 step is given (-); RK4 is stable on the real axis up to 2.785.
+RK4_STABLE_STEP = 2.0
+
+
+def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel) -> Number:
+    """How many equal RK4 substeps the step ``h`` needs to stay stable at (va, vt) (>= 1).
+
+    Near rest the slip is referred to the 0.1 m/s floor and the traction is stiff: the relative
+    speed of track and vehicle relaxes at ``lambda = (dH/di / D) (1/M + b2)``, D = max(|va|,
+    |vt|, 0.1 m/s), with dH/di at most its value at zero slip. On frozen snow ``lambda`` is
+    3 100 1/s at rest: beyond a 1 ms step's reach (|lambda h| = 3.1 > 2.785), where RK4 rings
+    in a limit cycle that holds a vehicle at rest whatever the torque. From D = 1.6 m/s on,
+    one substep is enough and the integration is the plain fixed-step RK4.
+    """
+    xp = model.xp
+    denominator = _denominator(xp.abs(va), xp.abs(vt), xp)
+    rate = model.slip_stiffness / denominator * (1.0 / model.mass + model.b2)
+    if xp is np:
+        return np.maximum(np.ceil(rate * h / RK4_STABLE_STEP), 1.0)
+    return max(math.ceil(rate * h / RK4_STABLE_STEP), 1)
+
+
+def stable_rk4_step(
+    va: Number, vt: Number, distance: Number, angle: Number, drive: Number, holding: Any,
+    h: float, model: PlantModel, forces: Forces | None = None,
+) -> tuple[Number, Number, Number, Number]:
+    """:func:`rk4_step` over ``h``, cut into :func:`stable_substeps` equal substeps per run.
+
+    On arrays every run takes its own number of substeps of its own length (the others keep
+    their state meanwhile), so each run of a batch computes exactly what it computes alone.
+    """
+    n = stable_substeps(va, vt, h, model)
+    if model.xp is not np:
+        if n == 1:
+            return rk4_step(va, vt, distance, angle, drive, holding, h, model, forces)
+        state = (va, vt, distance, angle)
+        for k in range(n):
+            state = rk4_step(*state, drive, holding, h / n, model, forces if k == 0 else None)
+        return state
+    most = int(np.max(n))
+    if most == 1:
+        return rk4_step(va, vt, distance, angle, drive, holding, h, model, forces)
+    sub = h / n
+    state = (va, vt, distance, angle)
+    for k in range(most):
+        new = rk4_step(*state, drive, holding, sub, model, forces if k == 0 else None)
+        going = k < n
+        state = tuple(np.where(going, x_new, x) for x_new, x in zip(new, state))
+    return state
+
+
 def vehicle_acceleration(forces: Forces, model: PlantModel) -> Number:
     """``(H - R) / M`` (m/s^2): eq. 2, what the accelerometer feels."""
     return (forces[0] - forces[1]) / model.mass
@@ -219,7 +279,8 @@ class AnalyticPlant:
         va, vt, dist, angle = self._state
         forces = self._forces
         for _ in range(steps):
-            va, vt, dist, angle = rk4_step(va, vt, dist, angle, drive, holding, h, m, forces)
+            va, vt, dist, angle = stable_rk4_step(va, vt, dist, angle, drive, holding, h, m,
+                                                  forces)
             forces = None
             self._steps += 1
         self._time = self._steps * h
