@@ -628,13 +628,20 @@ class BulletPlant:
             self._airborne_steps += 1
 
     def _side_speeds(self) -> tuple[float, float]:
-        """Ground speed along the heading under the left and right tracks (m/s).
+        """Speed along the heading of the hull's points at the ground under each track (m/s).
 
-        The hull's centre-of-mass speed corrected by the yaw rate times the half gauge, so a
-        turning vehicle's inner track sees the lower speed.
+        What shears the snow is the track's speed against the ground under it: the hull's
+        velocity at ground level, i.e. its centre-of-mass velocity plus the rotation's share
+        at the lever down to the ground (r = (0, 0, -h), h the hull's centre-of-mass height);
+        a pitching hull's contact moves at v - h pitch_rate, not at v. The yaw rate times the
+        half gauge separates the sides, so a turning vehicle's inner track sees the lower speed.
         """
-        turn = self._ang[2] * self._half_gauge
-        return (self._va_cm - turn, self._va_cm + turn)
+        w = self._ang
+        h = self._pos[2]  # the ground plane is z = 0
+        # (w x r) for r = (0, 0, -h): (-h w_y, h w_x, 0), along the heading (hx, hy)
+        ground = self._va_cm + h * (w[0] * self._hy - w[1] * self._hx)
+        turn = w[2] * self._half_gauge
+        return (ground - turn, ground + turn)
 
     def _point_velocity(self, r_body: tuple[float, float, float], kinematics: tuple | None = None) -> tuple[float, float, float]:
         """World velocity (m/s) of a point fixed in the hull, given in the hull frame (m).
