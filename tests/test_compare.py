@@ -37,7 +37,7 @@ def headline(name: str) -> str:
 def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
     """With the paper's uniform pressure the multibody reproduces the two-state model.
 
-    Measured: speeds and stopping distances within 0.5 %, slip within 0.004 (mean after 1 s).
+    Measured: speeds and stopping distances within 0.5 %, slip within 0.01 (mean after 1 s).
     """
     m = pair(name, ideal, "uniform")
     assert m["slip_mean_abs_diff_after_1s"] <= 0.02
@@ -47,12 +47,12 @@ def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
 @pytest.mark.parametrize("ideal", [True, False], ids=["ideal", "realistic"])
 @pytest.mark.parametrize("name", SHIPPED)
 def test_load_transfer_explains_the_default_engines_difference(name: str, ideal: bool) -> None:
-    """Each wheel's piece carrying its own load: the engines differ by 1.6-4.6 %, as the pitch
+    """Each wheel's piece carrying its own load: the engines differ by 1.5-4.7 %, as the pitch
     load transfer predicts (rear-heavy when accelerating, front-heavy when braking).
 
-    The quasi-static estimate holds the slip at the reference run's operating point; the
-    uncontrolled drive's slip drifts further up the falling branch on the multibody, the
-    largest residual (1.1 percentage points), hence the 1.5-point bound.
+    The quasi-static estimate holds the slip at the reference run's operating point and
+    ignores the pitch dynamics; the largest residuals (0.7-0.8 percentage points, the braking
+    runs, whose pitch rings as the brake torque ramps) set the 1.5-point bound.
     """
     m = pair(name, ideal, "wheel_loads")
     estimate = m["load_transfer_estimate"]
