@@ -105,7 +105,7 @@ def run_closed_loop(
     steps = run.steps_per_tick
     period = run.control_period
     ticks = int(round(run.duration / period))
-    sensors = SensorSuite(scenario.sensors, scenario.vehicle)
+    sensors = SensorSuite(scenario.sensors, scenario.vehicle, period)
     controller = StctvController(scenario, boundary_layer=boundary_layer)
     actuator = Actuator(scenario.controller.torque_max, scenario.controller.torque_rate_max,
                         period, scenario.initial.torque)
