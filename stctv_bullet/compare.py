@@ -12,7 +12,13 @@ from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .plots import plot_comparison
 from .results import atomic_write_text, json_text, rms_and_max
-from .terrain import compaction_resistance, internal_resistance, motion_resistance, tractive_force
+from .terrain import (
+    compaction_resistance,
+    internal_resistance,
+    motion_resistance,
+    peak_slip,
+    tractive_force,
+)
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
 SLIP_COMPARISON_START = 1.0
@@ -83,8 +89,9 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     -------
     dict
         ``operating_slip``, ``operating_speed`` (m/s), ``cg_height`` (m),
-        ``traction_relative_change``, ``metric`` (the headline metric) and
-        ``expected_relative_diff`` of it (bullet against analytic, uniform pressure).
+        ``traction_relative_change``, ``metric`` (the headline metric), ``applies`` (whether
+        the slip is held, see the code) and ``expected_relative_diff`` of the metric (bullet
+        against analytic; None where it does not apply).
     """
     from .plants.bullet.urdf import VehicleLayout
 
@@ -105,6 +112,12 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     net = uniform - motion_resistance(speed, v, terrain)
     accel_change = (shifted - uniform) / net
     braking = scenario.braking
+    # The estimate holds the slip fixed: true where the controller holds it on its target,
+    # or where the track spins or locks beyond the peak. Below the peak with the torque at the
+    # driver's limit, the torque sets the traction and load transfer only moves the slip.
+    peak = peak_slip(v, terrain)
+    held = (scenario.controller.enabled
+            and abs(slip - reference.slip_target) <= 0.02) or abs(slip) > peak
     return {
         "operating_slip": slip,
         "operating_speed": speed,
@@ -112,8 +125,9 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
         # of the traction's magnitude
         "traction_relative_change": (abs(shifted) - abs(uniform)) / abs(uniform),
         "metric": "stop_distance" if braking else "final_speed",
+        "applies": bool(held),
         # d = v0^2 / (2 |a|): a relative change of |a| changes d by its opposite; v(t) = a t.
-        "expected_relative_diff": -accel_change if braking else accel_change,
+        "expected_relative_diff": (-accel_change if braking else accel_change) if held else None,
     }
 
 

@@ -282,8 +282,12 @@ class BulletParams:
     #: load transfer's share of an engine difference from the rest).
     contact_pressure: str = "wheel_loads"
     #: Relaxation length of the track shear (m): the slip state lags the kinematic slip over
-    #: this travel, which keeps a start from rest free of chatter (tyre-model practice).
-    relaxation_length: float = 0.05
+    #: this travel, which keeps a start from rest free of chatter (tyre-model practice). A
+    #: track's shear profile j = i x re-forms only as the belt travels through its contact
+    #: (2.67 m), so its physical range is ~0.1-1 m, longer than a tyre's. 0.2 m: with 0.05 m
+    #: the closed loop at the paper's lam = 8/s oscillated on the stiff snow_literature
+    #: (8.7 m/s after 5 s against 13.75 on the paper's model; now 13.55).
+    relaxation_length: float = 0.2
     #: Speed (m/s) below which the transient slip gets extra damping, faded out as
     #: 0.5 (1 + cos(pi v / this)). The relaxation's own damping ratio grows as v / (2 sigma
     #: omega) ~ v / 8 m/s for the track mode (omega ~ 80 rad/s): about 0.5 at this speed.

@@ -37,7 +37,7 @@ def headline(name: str) -> str:
 def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
     """With the paper's uniform pressure the multibody reproduces the two-state model.
 
-    Measured: speeds and stopping distances within 0.5 %, slip within 0.01 (mean after 1 s).
+    Measured: speeds and stopping distances within 0.6 %, slip within 0.01 (mean after 1 s).
     """
     m = pair(name, ideal, "uniform")
     assert m["slip_mean_abs_diff_after_1s"] <= 0.02
@@ -47,11 +47,11 @@ def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
 @pytest.mark.parametrize("ideal", [True, False], ids=["ideal", "realistic"])
 @pytest.mark.parametrize("name", SHIPPED)
 def test_load_transfer_explains_the_default_engines_difference(name: str, ideal: bool) -> None:
-    """Each wheel's piece carrying its own load: the engines differ by 1.5-4.7 %, as the pitch
+    """Each wheel's piece carrying its own load: the engines differ by 1.3-4.9 %, as the pitch
     load transfer predicts (rear-heavy when accelerating, front-heavy when braking).
 
     The quasi-static estimate holds the slip at the reference run's operating point and
-    ignores the pitch dynamics; the largest residuals (0.7-0.8 percentage points, the braking
+    ignores the pitch dynamics; the largest residuals (0.9-1.0 percentage points, the braking
     runs, whose pitch rings as the brake torque ramps) set the 1.5-point bound.
     """
     m = pair(name, ideal, "wheel_loads")
@@ -62,6 +62,22 @@ def test_load_transfer_explains_the_default_engines_difference(name: str, ideal:
     if shipped(name).controller.enabled:
         # the controller holds the same slip on both plants
         assert m["slip_mean_abs_diff_after_1s"] <= 0.02
+
+
+def test_closed_loop_is_stable_on_the_stiff_literature_snow() -> None:
+    """snow_literature (peak at 1.8 % slip) with the terrain's own peak as target: the
+    multibody's closed loop at the paper's lam = 8/s holds the slip like the paper's model.
+    With a 0.05 m relaxation length it oscillated (8.7 m/s against 13.75 m/s); measured with
+    0.2 m: 13.55 m/s (-1.5 %), slip within 0.001."""
+    from stctv_bullet.params import TERRAIN_PRESETS
+
+    scenario = shipped("accel_frozen_snow", True)
+    scenario = replace(scenario, terrain=TERRAIN_PRESETS["snow_literature"],
+                       terrain_preset="snow_literature",
+                       controller=replace(scenario.controller, slip_target="peak"))
+    m = compare_metrics(run_scenario(scenario, "analytic"), run_scenario(scenario, "bullet"))
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.02
+    assert abs(m["metrics"]["final_speed"]["relative_diff"]) <= 0.03
 
 
 def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path) -> None:
