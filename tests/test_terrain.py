@@ -159,3 +159,19 @@ def test_resistance_vanishes_at_rest_and_opposes_motion() -> None:
     expected = (439.0 + 11.34 * (222 + 3 * 36.0)) * math.tanh(100.0) \
         + 0.5 * 1.225 * 0.9 * 5.6 * v * v
     assert motion_resistance(v, VEHICLE, SNOW) == pytest.approx(expected, rel=2e-3)
+
+
+@pytest.mark.parametrize("slip", [0.0, 1e-7, 0.0176, 0.2, -0.5, 1.0])
+def test_contiguous_pieces_equal_the_general_piece_law(slip: float) -> None:
+    """The engine's per-edge fast path gives the same forces as piece_tractive_force, and no
+    force (not even cohesion) on a piece without load."""
+    from stctv_bullet.terrain import contiguous_piece_forces
+
+    edges = list(np.linspace(0.0, VEHICLE.track_length, 6))
+    loads = [10_000.0, 12_000.0, 0.0, 9_000.0, 15_000.0]
+    fast = contiguous_piece_forces(slip, edges, loads, VEHICLE.track_width, SNOW)
+    general = piece_tractive_force(slip, np.array(edges[:-1]), np.array(edges[1:]),
+                                   np.array(loads), VEHICLE.track_width, SNOW)
+    general = np.where(np.array(loads) > 0.0, general, 0.0)
+    np.testing.assert_allclose(fast, general, rtol=1e-13, atol=1e-9)
+    assert fast[2] == 0.0
