@@ -249,7 +249,7 @@ def _shear_integral(u: Number, kr: Number, hump_half: Number, xp: Any) -> Number
     ``Kr [u + expm1(-u) + a e expm1(-u)^2 / 2]``; the first bracket cancels to ``u^2/2`` for
     small u, where the Taylor series is used instead.
     """
-    if xp is _ScalarOps:
+    if xp is not np:  # _ScalarOps, or the math module (TrackShear)
         if u < _SERIES_LIMIT:
             return kr * (u * u * _series_over_u(u, hump_half))
         return kr * _closed_integral(u, hump_half, xp)
@@ -441,19 +441,79 @@ def piece_tractive_force(
     terrain : TerrainParams
     """
     piece_length = x_end - x_start
-    pressure = normal_load / (track_width * piece_length)
-    tau_max = terrain.c + pressure * terrain.tan_phi
     hump_half = _hump_half(terrain.kr)
-    xp = _ops(slip, x_start, x_end, tau_max, terrain.kw, hump_half)
-    abs_slip = xp.abs(slip)
-    u_start = abs_slip * x_start / terrain.kw
-    u_end = abs_slip * x_end / terrain.kw
+    xp = _ops(slip, x_start, x_end, normal_load, terrain.kw, hump_half)
+    scale = xp.abs(slip) / terrain.kw
     # int_{x0}^{x1} tau dx = tau_max Kw [I(u1) - I(u0)] / |i|; as |i| -> 0 both I ~ u^2 so the
-    # ratio is finite: compute it as a mean over the piece, guarded against 0/0.
-    du = xp.maximum(u_end - u_start, 1e-300)
-    mean_fraction = (_shear_integral(u_end, terrain.kr, hump_half, xp)
-                     - _shear_integral(u_start, terrain.kr, hump_half, xp)) / du
-    return xp.sign(slip) * tau_max * track_width * piece_length * mean_fraction
+    # ratio is finite: computed as a mean over the piece.
+    integral_change = (_shear_integral(scale * x_end, terrain.kr, hump_half, xp)
+                       - _shear_integral(scale * x_start, terrain.kr, hump_half, xp))
+    return _piece_force(xp.sign(slip), scale, piece_length, normal_load, track_width, terrain.c,
+                        terrain.tan_phi, integral_change, xp)
+
+
+def _piece_force(sign: Number, scale: Number, piece_length: Number, normal_load: Number,
+                 track_width: float, cohesion: Number, tan_phi: Number, integral_change: Number,
+                 xp: Any) -> Number:
+    """``sign tau_max b l [I(u1) - I(u0)] / (u1 - u0)``: a piece's force from its shear integrals.
+
+    ``tau_max = c + p tan(phi)`` with the piece's pressure ``p = W_piece / (b l)``;
+    ``u1 - u0 = scale l`` (``scale = |i| / Kw``), guarded against 0/0 at zero slip.
+    """
+    tau_max = cohesion + normal_load / (track_width * piece_length) * tan_phi
+    du = xp.maximum(scale * piece_length, 1e-300)
+    return sign * tau_max * track_width * piece_length * integral_change / du
+
+
+class TrackShear:
+    """The shear law of :func:`piece_tractive_force` over a track's contact cut into pieces that
+    follow one another, for one vehicle on one snow: the per-step fast path of the engine.
+
+    The shear integral is evaluated once per piece edge instead of twice per piece, on plain
+    floats with the math library's ``expm1`` (the engine has no batch path to match bit for bit).
+
+    Parameters
+    ----------
+    edges : sequence of float
+        Piece bounds behind the front of the contact, increasing (m); one more than pieces.
+    track_width : float
+        Track width b (m).
+    terrain : TerrainParams
+    """
+
+    def __init__(self, edges: list[float] | tuple[float, ...], track_width: float,
+                 terrain: TerrainParams) -> None:
+        self.edges = tuple(float(x) for x in edges)
+        if any(b <= a for a, b in zip(self.edges, self.edges[1:])):
+            raise ValueError(f"piece edges must increase, got {self.edges}")
+        self.lengths = tuple(b - a for a, b in zip(self.edges, self.edges[1:]))
+        self.track_width = track_width
+        self.terrain = terrain
+        self._cohesion = terrain.c
+        self._tan_phi = terrain.tan_phi
+        self._kr = terrain.kr
+        self._hump_half = _hump_half(terrain.kr)
+        self._inv_kw = 1.0 / terrain.kw
+
+    def forces(self, slip: float, loads: list[float] | tuple[float, ...]) -> list[float]:
+        """Tractive force of each piece (N) at track slip ``slip`` (-) under ``loads`` (N each).
+
+        A piece with no load (its road wheel off the ground) has no force, not even cohesion.
+        """
+        abs_slip = slip if slip >= 0.0 else -slip
+        sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
+        scale = abs_slip * self._inv_kw
+        kr, hump_half = self._kr, self._hump_half
+        integrals = [_shear_integral(scale * x, kr, hump_half, math) for x in self.edges]
+        width, cohesion, tan_phi = self.track_width, self._cohesion, self._tan_phi
+        out = []
+        for k, (load, length) in enumerate(zip(loads, self.lengths)):
+            if load <= 0.0:
+                out.append(0.0)
+            else:
+                out.append(_piece_force(sign, scale, length, load, width, cohesion, tan_phi,
+                                        integrals[k + 1] - integrals[k], _ScalarOps))
+        return out
 
 
 def contiguous_piece_forces(
@@ -465,39 +525,10 @@ def contiguous_piece_forces(
 ) -> list[float]:
     """Tractive forces of a track's contact cut into pieces that follow one another (N).
 
-    The same law as :func:`piece_tractive_force`, for pieces ``edges[k]..edges[k+1]`` (m behind
-    the front of the contact) carrying ``loads[k]`` (N): the shear integral is evaluated once
-    per edge instead of twice per piece, on plain floats. A piece with no load has no force.
-
-    Parameters
-    ----------
-    slip : float
-        Unified slip ratio of the track (-).
-    edges : list of float
-        Piece bounds, increasing (m); one more than ``loads``.
-    loads : list of float
-        Normal force on each piece (N).
-    track_width : float
-        Track width b (m).
-    terrain : TerrainParams
+    :meth:`TrackShear.forces` for a one-off call: pieces ``edges[k]..edges[k+1]`` (m behind
+    the front of the contact) carrying ``loads[k]`` (N).
     """
-    abs_slip = abs(slip)
-    sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
-    scale = abs_slip / terrain.kw
-    kr = terrain.kr
-    hump_half = _hump_half(kr)
-    integrals = [_shear_integral(scale * x, kr, hump_half, _ScalarOps) for x in edges]
-    tan_phi = terrain.tan_phi
-    forces = []
-    for k, load in enumerate(loads):
-        if load <= 0.0:
-            forces.append(0.0)
-            continue
-        length = edges[k + 1] - edges[k]
-        du = max(scale * length, 1e-300)
-        tau_max = terrain.c + load / (track_width * length) * tan_phi
-        forces.append(sign * tau_max * track_width * length * (integrals[k + 1] - integrals[k]) / du)
-    return forces
+    return TrackShear(edges, track_width, terrain).forces(slip, loads)
 
 
 def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
@@ -658,6 +689,15 @@ class TerrainModel:
         xp = self.xp
         return _resistance(va, xp.abs(va) if abs_va is None else abs_va, at_rest, per_speed,
                            drag, xp)
+
+    def resistance_parts(self, va: Number) -> tuple[Number, Number]:
+        """The two parts of :meth:`resistance` (N): ground (compaction and running gear, faded
+        out at rest) and air drag; the engine applies them at different points."""
+        at_rest, per_speed, drag = self._resistance_terms
+        xp = self.xp
+        abs_va = xp.abs(va)
+        return (_rolling(abs_va, at_rest, per_speed) * _rest_fade(va, xp),
+                _aerodynamic(va, abs_va, drag))
 
     def rest_fade(self, v: Number) -> Number:
         """``tanh(v / 0.1)`` (-), the fade-out of friction and resistance at rest."""

@@ -9,7 +9,7 @@ choice):
   constraints so that their rims move at one track speed.
 - This module applies, every step: the torsion bars (spring preload, stiffness, damping) as arm
   joint torques; the sprocket drive or brake; the longitudinal shear of the snow
-  (``terrain.contiguous_piece_forces``) at each road wheel's contact point, from its last-step
+  (``terrain.TrackShear``) at each road wheel's contact point, from its last-step
   normal load and its fifth of the contact length, with an arm torque that keeps the shear off
   the suspension as a belt would (``assets/m113/README.md``); and the motion resistances
   (``terrain.motion_resistance``: compaction and running gear on the hull at the centre of
@@ -37,13 +37,7 @@ import pybullet as pb
 import pybullet_data
 
 from ...params import GRAVITY, Scenario
-from ...terrain import (
-    TerrainModel,
-    aerodynamic_resistance,
-    contiguous_piece_forces,
-    slip_ratio,
-    sprocket_friction,
-)
+from ...terrain import TerrainModel, TrackShear, slip_ratio
 from ..base import PlantDivergence, PlantState
 from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
 from .urdf import SIDES, VehicleLayout, urdf_text
@@ -53,6 +47,8 @@ from .urdf import SIDES, VehicleLayout, urdf_text
 MAX_JOINT_SPEED = 1_000.0
 #: Largest roll or pitch before the vehicle counts as turned over (rad).
 TILT_MAX = math.radians(45.0)
+_SIN_TILT_MAX = math.sin(TILT_MAX)
+_TAN_TILT_MAX = math.tan(TILT_MAX)
 #: Longest time without any wheel contact before the vehicle counts as having left the
 #: ground (s): a jump off a bump lasts less.
 AIRBORNE_TIME_MAX = 0.2
@@ -129,7 +125,6 @@ class BulletPlant:
         piece = v.track_length / n
         # Wheel k of a side (0 = front) carries the k-th fifth of the contact behind its front.
         self._piece_bounds = [(st.index * piece, (st.index + 1) * piece) for st in stations]
-        self._wheel_pieces: list[tuple[int, int, float, float]] = []  # set by _build
         # Piece edges behind the contact front; the stations are each side front to back.
         self._piece_edges = [k * piece for k in range(n + 1)]
         if [b for b in self._piece_bounds[:n]] != list(zip(self._piece_edges[:-1], self._piece_edges[1:])):
@@ -148,6 +143,7 @@ class BulletPlant:
         self._speed_sensor = (sp[0] - hull[0], sp[1] - hull[1], sp[2] - hull[2])
         self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
         self._resistance_model = TerrainModel(self._vehicle, self._terrain)
+        self._shear = TrackShear(self._piece_edges, v.track_width, self._terrain)
         self._sigma = self._scenario.bullet.relaxation_length
         self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
         self._slip_damping_time = critical_slip_damping_time(self._scenario)
@@ -237,9 +233,8 @@ class BulletPlant:
         slot = {j: k for k, j in enumerate(self._state_joints)}
         self._gear_slots = [(slot[s], slot[j], ratio) for s, j, ratio in self._gears]
         # Per road wheel: (link, side 0 = left, piece start, piece end behind the contact front).
-        self._wheel_pieces = [
-            (w, side, *bounds) for w, side, bounds in zip(self._wheels, self._wheel_side, self._piece_bounds)
-        ]
+        # The link that carries each road wheel's contact, left front to back then right.
+        self._wheel_links = list(self._wheels)
         slot_of_link = [-1] * (max(joints.values()) + 1)
         for i, arm in enumerate(self._arms):
             slot_of_link[arm] = i  # the arm carries its road wheel's contact sphere
@@ -439,8 +434,6 @@ class BulletPlant:
     def _step(self, torque_left: float, torque_right: float, bar_damping: float) -> None:
         """Apply every force and torque from the sensed state, step Bullet, sense again."""
         c, body = self._client, self._body
-        v = self._vehicle
-        terrain = self._terrain
         dt = self._dt
         hx, hy = self._hx, self._hy
         held = self._held
@@ -477,29 +470,24 @@ class BulletPlant:
             on_ground = sum(1 for load in loads if load > 0.0)
             share = self._load_total / on_ground if on_ground else 0.0
             loads = [share if load > 0.0 else 0.0 for load in loads]
-        contact = self._contact
-        width = v.track_width
+        # Each side's pieces follow one another (front to back); a wheel off the ground has no
+        # shear, not even cohesion.
+        per_side = self._n_per_side
+        shear = self._shear.forces
+        forces = shear(damped[0], loads[:per_side]) + shear(damped[1], loads[per_side:])
         traction = 0.0
         arm_torques = self._arm_shear_torque
         m, pos = self._rot, self._pos
         ax, ay, az = m[1], m[4], m[7]  # arm pivot axis: the hull's y axis in the world
         world = pb.WORLD_FRAME
         apply_force = pb.applyExternalForce
-        # Each side's pieces follow one another: one shear integral per edge. A wheel off the
-        # ground has no shear, not even cohesion.
-        per_side = self._n_per_side
-        edges = self._piece_edges
-        forces = []
-        for side in range(len(SIDES)):
-            forces += contiguous_piece_forces(
-                damped[side], edges, loads[side * per_side:(side + 1) * per_side], width, terrain)
         # Moment about the pivot axis a of F = f h (h the heading, horizontal) at lever d:
         # a . (d x F) = f [dz (ay hx - ax hy) + az (dx hy - dy hx)].
         lever_z = ay * hx - ax * hy
         m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
         p0, p1, p2 = pos
-        for slot, ((link, side, x0, x1), force, point, pivot) in enumerate(
-            zip(self._wheel_pieces, forces, contact, self._pivots)
+        for slot, (link, force, point, pivot) in enumerate(
+            zip(self._wheel_links, forces, self._contact, self._pivots)
         ):
             if force == 0.0:
                 arm_torques[slot] = 0.0
@@ -521,30 +509,31 @@ class BulletPlant:
         # within 4 % of M g (pitch and heave); on both presets the sinkage is at the snow's
         # depth and Rc does not depend on the load at all; where it would (Rc ~ W^((n+1)/n))
         # by at most ~30 N, 0.1 % of the traction.
-        va = self._va_cm
-        drag = aerodynamic_resistance(va, v)
-        ground = self._resistance_model.resistance(va) - drag if self._load_total > 0.0 else 0.0
+        ground, drag = self._resistance_model.resistance_parts(self._va_cm)
+        if self._load_total <= 0.0:
+            ground = 0.0
         if ground != 0.0:
-            pb.applyExternalForce(body, -1, (-ground * hx, -ground * hy, 0.0), self._pressure_centre, pb.WORLD_FRAME, physicsClientId=c)
+            apply_force(body, -1, (-ground * hx, -ground * hy, 0.0), self._pressure_centre, world, physicsClientId=c)
         if drag != 0.0:
-            pb.applyExternalForce(body, -1, (-drag * hx, -drag * hy, 0.0), self._pos, pb.WORLD_FRAME, physicsClientId=c)
+            apply_force(body, -1, (-drag * hx, -drag * hy, 0.0), pos, world, physicsClientId=c)
         if held is not None:
             tow = ground - traction
-            pb.applyExternalForce(body, -1, (tow * hx, tow * hy, 0.0), self._pressure_centre, pb.WORLD_FRAME, physicsClientId=c)
+            apply_force(body, -1, (tow * hx, tow * hy, 0.0), self._pressure_centre, world, physicsClientId=c)
         self._traction = traction
         self._resistance = ground + drag
         # Torsion bars (preload about the neutral angle, stiffness, damping) and the shear's
         # compensation on the arms.
         k_bar, neutral = self._k_bar, self._neutral
         torques = [
-            -k_bar * (st[0] - neutral) - bar_damping * st[1] + shear
-            for st, shear in zip(self._arm_states, arm_torques)
+            -k_bar * (st[0] - neutral) - bar_damping * st[1] + shear_torque
+            for st, shear_torque in zip(self._arm_states, arm_torques)
         ]
         # Sprockets: drive torque less friction, or a brake that only opposes motion.
         if held is None:
             brake = self._brake_force
+            friction_of = self._resistance_model.friction
             for side, torque in enumerate((torque_left, torque_right)):
-                friction = sprocket_friction(vt_side[side], v)
+                friction = friction_of(vt_side[side])
                 if torque >= 0.0:
                     torques.append(torque - friction)
                     wanted = 0.0
@@ -572,7 +561,6 @@ class BulletPlant:
     def _sense(self) -> None:
         """Read the engine's state after a step into plain floats."""
         c, body = self._client, self._body
-        v = self._vehicle
         pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
         lin, ang = pb.getBaseVelocity(body, physicsClientId=c)
         m = pb.getMatrixFromQuaternion(orn)
@@ -586,38 +574,38 @@ class BulletPlant:
         self._va_cm = lin[0] * hx + lin[1] * hy
         self._side_speed = self._side_speeds()
         states = pb.getJointStates(body, self._state_joints, physicsClientId=c)
-        r = v.r
-        self._theta = (states[0][0], states[1][0])
-        self._vt = (r * states[0][1], r * states[1][1])
-        n = self._n_wheels
-        self._arm_states = states[4:4 + n]
+        r = self._vehicle.r
+        left, right = states[0], states[1]
+        self._theta = (left[0], right[0])
+        self._vt = (r * left[1], r * right[1])
+        self._arm_states = states[4:4 + self._n_wheels]
         self._joint_states = states
         # Contacts: per wheel the normal load and the load-weighted contact point (stale
         # manifold points carry no force and would otherwise misplace it).
-        loads = [0.0] * n
-        sx = [0.0] * n
-        sy = [0.0] * n
-        sz = [0.0] * n
-        slot_of_link = self._slot_of_link
-        for cp in pb.getContactPoints(bodyA=body, bodyB=self._plane, physicsClientId=c):
-            slot = slot_of_link[cp[3]]  # only the road-wheel spheres collide
-            f = cp[9]
-            on_ground = cp[6]
-            loads[slot] += f
-            sx[slot] += f * on_ground[0]
-            sy[slot] += f * on_ground[1]
-            sz[slot] += f * on_ground[2]
+        loads = [0.0] * self._n_wheels
         contact = self._contact
-        total = 0.0
-        px = py = pz = 0.0
-        for i in range(n):
-            f = loads[i]
-            if f > 0.0:
-                contact[i] = (sx[i] / f, sy[i] / f, sz[i] / f)
-                total += f
-                px += sx[i]
-                py += sy[i]
-                pz += sz[i]
+        slot_of_link = self._slot_of_link
+        total = px = py = pz = 0.0
+        for cp in pb.getContactPoints(bodyA=body, bodyB=self._plane, physicsClientId=c):
+            f = cp[9]
+            if f <= 0.0:
+                continue
+            slot = slot_of_link[cp[3]]  # only the road-wheel spheres collide
+            x, y, z = cp[6]  # the contact point on the ground
+            before = loads[slot]
+            if before == 0.0:  # the usual case: one manifold point per sphere
+                contact[slot] = (x, y, z)
+                loads[slot] = f
+            else:
+                both = before + f
+                q = contact[slot]
+                contact[slot] = ((before * q[0] + f * x) / both, (before * q[1] + f * y) / both,
+                                 (before * q[2] + f * z) / both)
+                loads[slot] = both
+            total += f
+            px += f * x
+            py += f * y
+            pz += f * z
         self._loads = loads
         self._load_total = total
         if total > 0.0:
@@ -668,18 +656,20 @@ class BulletPlant:
         states = self._joint_states
         worst = 0.0
         for sprocket, joint, ratio in self._gear_slots:
-            e = abs(states[sprocket][0] - ratio * states[joint][0])
+            e = states[sprocket][0] - ratio * states[joint][0]
             if e > worst:
                 worst = e
+            elif -e > worst:
+                worst = -e
         return worst
 
     def _check(self) -> None:
         """Health checks after a step; raise :class:`PlantDivergence` on failure."""
         t = self._time
+        pos, lin, ang = self._pos, self._lin, self._ang
         numbers = (
-            self._pos[0] + self._pos[1] + self._pos[2] + self._lin[0] + self._lin[1] + self._lin[2]
-            + self._ang[0] + self._ang[1] + self._ang[2] + self._vt[0] + self._vt[1]
-            + self._load_total + self._theta[0] + self._theta[1]
+            pos[0] + pos[1] + pos[2] + lin[0] + lin[1] + lin[2] + ang[0] + ang[1] + ang[2]
+            + self._vt[0] + self._vt[1] + self._load_total + self._theta[0] + self._theta[1]
         )
         if not math.isfinite(numbers):
             raise PlantDivergence(t, "non-finite state or contact force in the engine")
@@ -687,8 +677,11 @@ class BulletPlant:
             raise PlantDivergence(
                 t, f"gear-constraint error {self._gear_error:.4f} rad > {self._gear_error_limit} rad"
             )
-        roll, pitch = self._roll_pitch()
-        if abs(roll) > TILT_MAX or abs(pitch) > TILT_MAX:
+        m = self._rot
+        # |pitch| > TILT_MAX where the hull's x axis rises by more than sin(TILT_MAX); |roll| >
+        # TILT_MAX where atan2(m7, m8) does, i.e. m8 < |m7| / tan(TILT_MAX): no angles needed.
+        if abs(m[6]) > _SIN_TILT_MAX or m[8] * _TAN_TILT_MAX < abs(m[7]):
+            roll, pitch = self._roll_pitch()
             raise PlantDivergence(t, f"vehicle turned over (roll {math.degrees(roll):.1f} deg, pitch {math.degrees(pitch):.1f} deg)")
         if not self._hull_fixed and self._airborne_steps >= self._airborne_steps_max:
             raise PlantDivergence(t, f"no road wheel on the ground for {AIRBORNE_TIME_MAX} s")
