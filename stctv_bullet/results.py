@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import orjson
 
 #: The columns every engine writes, in order, with their units (SI).
 COLUMN_UNITS: dict[str, str] = {
@@ -65,8 +66,15 @@ STOP_SPEED = 0.05
 
 
 def format_number(x: float) -> str:
-    """Shortest text that reads back as the same float (``repr``): exact and deterministic."""
-    return repr(float(x))
+    """Shortest text that reads back as the same float: exact and deterministic.
+
+    The digits are ``repr``'s; the notation is JSON's (``0.00001``, ``1e+16``); non-finite
+    numbers are written ``nan``, ``inf`` and ``-inf``, as Python and numpy read them.
+    """
+    x = float(x)
+    if math.isfinite(x):
+        return orjson.dumps(x).decode()
+    return "nan" if x != x else "inf" if x > 0.0 else "-inf"
 
 
 class Trajectory:
@@ -120,10 +128,18 @@ class Trajectory:
 
     def csv_text(self) -> str:
         """The table as CSV text: a header row, then one line per tick, each number written as
-        the shortest text that reads back as the same float."""
-        lines = [",".join(self.names)]
-        lines.extend(",".join(map(format_number, row)) for row in self.data.tolist())
-        return "\n".join(lines) + "\n"
+        :func:`format_number` writes it (the shortest text that reads back as the same float)."""
+        header = ",".join(self.names) + "\n"
+        data = np.ascontiguousarray(self.data)
+        if len(data) == 0:
+            return header
+        if not np.isfinite(data).all():  # rare (a diverged run): number by number
+            return header + "".join(",".join(map(format_number, row)) + "\n"
+                                    for row in data.tolist())
+        # One C call formats the whole table as JSON rows "[[a,b],[c,d]]", the same text per
+        # number as format_number; brackets and separators become CSV lines.
+        rows = orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)[2:-2].replace(b"],[", b"\n")
+        return header + rows.decode() + "\n"
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:

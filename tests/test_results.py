@@ -1,0 +1,51 @@
+"""The trajectory CSV: exact numbers, one notation, non-finite values kept."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stctv_bullet.results import Trajectory, format_number, read_csv
+
+
+def _table(rows: np.ndarray) -> Trajectory:
+    table = Trajectory({f"c{k}": "-" for k in range(rows.shape[1])}, capacity=len(rows))
+    for row in rows:
+        table.append(row)
+    return table
+
+
+def test_csv_reads_back_bit_for_bit(tmp_path) -> None:
+    rng = np.random.default_rng(7)
+    rows = rng.standard_normal((500, 6)) * 10.0 ** rng.integers(-30, 30, (500, 6))
+    rows[0] = [0.0, -0.0, 5e-324, 1e300, 0.1, 1e16]
+    path = tmp_path / "t.csv"
+    path.write_text(_table(rows).csv_text())
+    back = read_csv(path)
+    got = np.column_stack([back[f"c{k}"] for k in range(6)])
+    assert np.array_equal(got.view(np.uint64), rows.view(np.uint64))  # -0.0 kept too
+
+
+def test_fast_table_text_equals_number_by_number_text() -> None:
+    rng = np.random.default_rng(8)
+    rows = rng.standard_normal((300, 4)) * 10.0 ** rng.integers(-12, 12, (300, 4))
+    text = _table(rows).csv_text()
+    expected = "c0,c1,c2,c3\n" + "".join(",".join(map(format_number, r)) + "\n" for r in rows.tolist())
+    assert text == expected
+
+
+def test_non_finite_values_are_written_as_python_reads_them(tmp_path) -> None:
+    rows = np.array([[1.0, 2.5e-7], [math.nan, math.inf], [-math.inf, 3.0]])
+    text = _table(rows).csv_text()
+    assert text == "c0,c1\n1.0,2.5e-7\nnan,inf\n-inf,3.0\n"
+    path = tmp_path / "t.csv"
+    path.write_text(text)
+    back = read_csv(path)
+    assert np.array_equal(back["c0"], rows[:, 0], equal_nan=True)
+    assert np.array_equal(back["c1"], rows[:, 1])
+    assert [float(format_number(x)) for x in (0.1, 1e-5, 1e22)] == [0.1, 1e-5, 1e22]
+
+
+def test_empty_table_is_its_header() -> None:
+    assert Trajectory({"t": "s", "va": "m/s"}, capacity=3).csv_text() == "t,va\n"
