@@ -289,7 +289,7 @@ class SensorSuite:
                 t=state.t,
                 omega_left=state.vt_left / self._radius,
                 omega_right=state.vt_right / self._radius,
-                ground_speed=state.va,
+                ground_speed=state.sensor_speed,
                 accel=state.accel,
             )
         # Always two draws per tick, in this order, whatever the readings: the noise sequence
@@ -300,7 +300,7 @@ class SensorSuite:
             t=state.t,
             omega_left=left.read(state.t, state.theta_left),
             omega_right=right.read(state.t, state.theta_right),
-            ground_speed=radar_reading(state.va, radar_noise, p.radar_min_speed, _ScalarOps),
+            ground_speed=radar_reading(state.sensor_speed, radar_noise, p.radar_min_speed, _ScalarOps),
             accel=accelerometer_reading(state.accel, accel_error),
         )
 

@@ -316,3 +316,31 @@ def test_no_chatter_from_rest_in_the_closed_loop(rate_hz: float) -> None:
     assert measure < limit
     # and the controller holds the slip near its target by the end of that second
     assert abs(slip[-1] - 0.2) < 0.02
+
+
+def test_the_radar_mount_moves_with_the_pitching_hull() -> None:
+    """The state's ``va`` is the hull's centre of mass; the radar sees its mount, which on a
+    pitching hull moves at va - q (r_x sin(theta) + r_z cos(theta)) (q the nose-up pitch rate,
+    r the mount's lever from the centre of mass in the hull frame)."""
+    plant = make_plant()
+    lay = VehicleLayout(VEHICLE)
+    mount = SCENARIO.bullet.speed_sensor_position
+    rx, rz = mount[0] - lay.hull_origin[0], mount[2] - lay.hull_origin[2]
+    t, pitch, va, va_mount = [], [], [], []
+    try:
+        for _ in range(1500):  # 1.5 s from rest: the start pitches the hull back and forth
+            state = plant.advance(PAPER_TORQUE, PAPER_TORQUE, 1)
+            t.append(state.t)
+            pitch.append(state.extra["pitch"])
+            va.append(state.va)
+            va_mount.append(state.sensor_speed)
+            assert state.extra["va_sensor_mount"] == state.sensor_speed
+    finally:
+        plant.close()
+    theta = np.array(pitch)
+    q = np.gradient(theta, np.array(t))
+    lead = np.array(va_mount) - np.array(va)
+    predicted = -q * (rx * np.sin(theta) + rz * np.cos(theta))
+    assert np.max(np.abs(lead)) > 0.02  # the pitch is not negligible at the mount
+    # central differences of the pitch at 1 ms: 0.5 % of the largest lead
+    assert np.max(np.abs(lead - predicted)) < 0.01 * np.max(np.abs(lead))

@@ -129,3 +129,12 @@ def test_ground_speed_filter_learns_the_accelerometer_offset() -> None:
         f.update(v, 1.5 + offset)
     assert f.offset == pytest.approx(offset, rel=1e-3)
     assert f.speed == pytest.approx(5.0 + 1.5 * 3.0, abs=1e-6)
+
+
+def test_radar_reads_the_speed_at_its_mount_when_the_plant_gives_one() -> None:
+    suite = SensorSuite(SensorParams(ideal=True), VehicleParams(), PERIOD)
+    rigid = state(0.0, va=5.0)
+    assert suite.read(rigid).ground_speed == 5.0
+    pitching = replace(rigid, va_at_sensor=5.25)
+    assert suite.read(pitching).ground_speed == 5.25
+    assert pitching.sensor_speed == 5.25 and rigid.sensor_speed == 5.0

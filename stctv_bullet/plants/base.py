@@ -32,7 +32,8 @@ class PlantState:
 
     #: Simulated time (s).
     t: float
-    #: Vehicle (ground) speed along the heading at the ground-speed sensor (m/s).
+    #: Vehicle (ground) speed along the heading (m/s): of the hull's centre of mass in the
+    #: engine, whose distance it integrates.
     va: float
     #: Track speeds r omega of the left and right sides (m/s).
     vt_left: float
@@ -50,11 +51,21 @@ class PlantState:
     distance: float
     #: Engine-specific quantities, written as extra trajectory columns.
     extra: dict[str, float] = field(default_factory=dict)
+    #: Speed along the heading of the ground-speed sensor's mount (m/s), what the radar sees;
+    #: None where every point of the vehicle moves at ``va`` (the paper's rigid plant). On a
+    #: pitching hull the mount, ahead of and below the centre of mass, moves at ``va`` plus
+    #: the pitch rate times its height above the centre of mass.
+    va_at_sensor: float | None = None
 
     @property
     def vt(self) -> float:
         """Mean track speed of both sides (m/s)."""
         return 0.5 * (self.vt_left + self.vt_right)
+
+    @property
+    def sensor_speed(self) -> float:
+        """What the ground-speed sensor sees before its own errors (m/s)."""
+        return self.va if self.va_at_sensor is None else self.va_at_sensor
 
 
 class Plant(Protocol):

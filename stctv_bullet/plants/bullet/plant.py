@@ -81,6 +81,7 @@ class BulletPlant:
     """
 
     extra_units: dict[str, str] = {
+        "va_sensor_mount": "m/s (true speed along the heading at the ground-speed sensor)",
         "vt_left": "m/s",
         "vt_right": "m/s",
         "slip_state_left": "-",
@@ -708,7 +709,8 @@ class BulletPlant:
         loads = self._loads
         return PlantState(
             t=self._time,
-            va=va,
+            va=self._va_cm,
+            va_at_sensor=va,
             vt_left=self._vt[0],
             vt_right=self._vt[1],
             theta_left=self._theta[0] - self._theta0[0],
@@ -718,6 +720,7 @@ class BulletPlant:
             resistance=self._resistance,
             distance=self._distance,
             extra={
+                "va_sensor_mount": va,
                 "vt_left": self._vt[0],
                 "vt_right": self._vt[1],
                 "slip_state_left": self._kappa[0],
