@@ -9,6 +9,11 @@ in one process. The scenario is ``accel_frozen_snow`` lengthened to 10 s.
 - ``bare_step_rtf``: the same multibody, contacts and constraints stepped with only the
   sprocket torques (and the torsion bars' static preload) applied, nothing read back;
 - ``overhead``: ``bare_step_rtf / engine_rtf`` (1.0 = the co-simulation costs nothing more);
+- ``engine_step_us`` and ``engine_python_us``: where a physics step of the closed loop goes,
+  Bullet's ``stepSimulation`` against everything else (the co-simulation, sensors, controller
+  and table), in microseconds a step. Bullet's step costs more in the loop than bare: the
+  solver works harder on a vehicle that moves under the shear than on one spinning its tracks
+  in place;
 - ``peak_rss_mb``: peak resident memory of a process that makes one engine run (MB);
 - ``batch_runs_per_s``: analytic runs per second when many parameter sets run at once.
 """
@@ -73,6 +78,39 @@ def engine_real_time_factor(scenario: Scenario, repeat: int) -> float:
     from .runner import run_scenario
 
     return scenario.run.duration / _median_time(lambda: run_scenario(scenario, "bullet"), repeat)
+
+
+def engine_step_breakdown(scenario: Scenario, repeat: int) -> tuple[float, float]:
+    """Median microseconds per physics step of the closed loop in Bullet's ``stepSimulation``
+    and in the rest (the world's build and settling included, as in ``engine_rtf``)."""
+    import pybullet
+
+    from .runner import run_scenario
+
+    engine_seconds = [0.0]
+    step_simulation = pybullet.stepSimulation
+
+    def timed_step(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            return step_simulation(*args, **kwargs)
+        finally:
+            engine_seconds[0] += time.perf_counter() - start
+
+    steps = round(scenario.run.duration / scenario.run.dt)
+    engine, rest = [], []
+    pybullet.stepSimulation = timed_step  # the plant looks it up on the module every step
+    try:
+        for _ in range(repeat):
+            engine_seconds[0] = 0.0
+            start = time.perf_counter()
+            run_scenario(scenario, "bullet")
+            total = time.perf_counter() - start
+            engine.append(engine_seconds[0] / steps * 1e6)
+            rest.append((total - engine_seconds[0]) / steps * 1e6)
+    finally:
+        pybullet.stepSimulation = step_simulation
+    return statistics.median(engine), statistics.median(rest)
 
 
 def bare_step_real_time_factor(scenario: Scenario, repeat: int) -> float:
@@ -156,6 +194,9 @@ def run_benchmark(repeat: int = 5, batch_sets: int = 1000,
     out["bare_step_rtf"] = bare_step_real_time_factor(scenario, engine_repeat)
     say(f"bare_step_rtf {out['bare_step_rtf']:.2f}")
     out["overhead"] = out["bare_step_rtf"] / out["engine_rtf"]
+    out["bare_step_us"] = 1e6 * scenario.run.dt / out["bare_step_rtf"]
+    out["engine_step_us"], out["engine_python_us"] = engine_step_breakdown(scenario, engine_repeat)
+    say(f"engine_step_us {out['engine_step_us']:.0f}, engine_python_us {out['engine_python_us']:.0f}")
     out["peak_rss_mb"] = engine_peak_rss_mb()
     say(f"peak_rss_mb {out['peak_rss_mb']:.0f}")
     out["batch_sets"] = batch_sets

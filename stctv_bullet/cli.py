@@ -274,6 +274,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
             ("engine_rtf", "-", "simulated s per wall s, PyBullet closed loop"),
             ("bare_step_rtf", "-", "same multibody stepped bare"),
             ("overhead", "-", "bare_step_rtf / engine_rtf"),
+            ("bare_step_us", "us", "a bare step"),
+            ("engine_step_us", "us", "Bullet's step in the closed loop"),
+            ("engine_python_us", "us", "the rest of a closed-loop step"),
             ("peak_rss_mb", "MB", "peak memory of an engine run"),
             ("batch_runs_per_s", "1/s", f"analytic runs per s, {args.batch_sets} sets at once")]
     for key, unit, meaning in rows:
