@@ -9,11 +9,11 @@ in one process. The scenario is ``accel_frozen_snow`` lengthened to 10 s.
 - ``bare_step_rtf``: the same multibody, contacts and constraints stepped with only the
   sprocket torques (and the torsion bars' static preload) applied, nothing read back;
 - ``overhead``: ``bare_step_rtf / engine_rtf`` (1.0 = the co-simulation costs nothing more);
-- ``engine_step_us`` and ``engine_python_us``: where a physics step of the closed loop goes,
-  Bullet's ``stepSimulation`` against everything else (the co-simulation, sensors, controller
-  and table), in microseconds a step. Bullet's step costs more in the loop than bare: the
-  solver works harder on a vehicle that moves under the shear than on one spinning its tracks
-  in place;
+- ``bare_step_us``, ``engine_step_us`` and ``engine_python_us``: microseconds a physics step,
+  bare, and in the closed loop split into Bullet's ``stepSimulation`` and everything else (the
+  co-simulation, sensors, controller and table). Bullet's step may cost more in the loop than
+  bare: its solver works on a vehicle moving under the shear rather than one spinning its
+  tracks in place (the engine runs and the bare runs are interleaved: :func:`engine_figures`);
 - ``peak_rss_mb``: peak resident memory of a process that makes one engine run (MB);
 - ``batch_runs_per_s``: analytic runs per second when many parameter sets run at once.
 """
@@ -73,20 +73,22 @@ def analytic_seconds(scenario: Scenario, repeat: int) -> float:
         return _median_time(one, repeat)
 
 
-def engine_real_time_factor(scenario: Scenario, repeat: int) -> float:
-    """Median real-time factor of the closed loop on the PyBullet engine."""
-    from .runner import run_scenario
+def engine_figures(scenario: Scenario, repeat: int) -> dict[str, float]:
+    """``engine_rtf``, ``bare_step_rtf``, ``overhead`` and the step breakdown, from ``repeat``
+    pairs of a closed-loop run and a bare run made one after the other.
 
-    return scenario.run.duration / _median_time(lambda: run_scenario(scenario, "bullet"), repeat)
-
-
-def engine_step_breakdown(scenario: Scenario, repeat: int) -> tuple[float, float]:
-    """Median microseconds per physics step of the closed loop in Bullet's ``stepSimulation``
-    and in the rest (the world's build and settling included, as in ``engine_rtf``)."""
+    Interleaved, so that a slow spell of the machine (these shared machines have some: the bare
+    step has been seen at 150 us and at 250 us on the same day) weighs on both sides of the
+    ratio alike. Bullet's ``stepSimulation`` is timed inside the closed-loop runs (a wrapper
+    costing ~0.2 us a step, 0.05 %); what is not in it is ``engine_python_us``, the build and
+    settling of the world included, as in ``engine_rtf``.
+    """
     import pybullet
 
+    from .plants.bullet import BulletPlant
     from .runner import run_scenario
 
+    steps = round(scenario.run.duration / scenario.run.dt)
     engine_seconds = [0.0]
     step_simulation = pybullet.stepSimulation
 
@@ -97,38 +99,39 @@ def engine_step_breakdown(scenario: Scenario, repeat: int) -> tuple[float, float
         finally:
             engine_seconds[0] += time.perf_counter() - start
 
-    steps = round(scenario.run.duration / scenario.run.dt)
-    engine, rest = [], []
-    pybullet.stepSimulation = timed_step  # the plant looks it up on the module every step
-    try:
-        for _ in range(repeat):
-            engine_seconds[0] = 0.0
-            start = time.perf_counter()
-            run_scenario(scenario, "bullet")
-            total = time.perf_counter() - start
-            engine.append(engine_seconds[0] / steps * 1e6)
-            rest.append((total - engine_seconds[0]) / steps * 1e6)
-    finally:
-        pybullet.stepSimulation = step_simulation
-    return statistics.median(engine), statistics.median(rest)
-
-
-def bare_step_real_time_factor(scenario: Scenario, repeat: int) -> float:
-    """Median real-time factor of the multibody stepped bare (see the module docstring)."""
-    from .plants.bullet import BulletPlant
-
-    steps = round(scenario.run.duration / scenario.run.dt)
-    times = []
-    for _ in range(repeat):
+    def bare_seconds() -> float:
         plant = BulletPlant(scenario)
         try:
             plant.reset()
             start = time.perf_counter()
             plant.step_bare(BARE_TORQUE, BARE_TORQUE, steps)
-            times.append(time.perf_counter() - start)
+            return time.perf_counter() - start
         finally:
             plant.close()
-    return scenario.run.duration / statistics.median(times)
+
+    loop, in_bullet, bare = [], [], []
+    for _ in range(repeat):
+        pybullet.stepSimulation = timed_step  # the plant looks it up on the module every step
+        try:
+            engine_seconds[0] = 0.0
+            start = time.perf_counter()
+            run_scenario(scenario, "bullet")
+            loop.append(time.perf_counter() - start)
+            in_bullet.append(engine_seconds[0])
+        finally:
+            pybullet.stepSimulation = step_simulation
+        bare.append(bare_seconds())
+    duration = scenario.run.duration
+    engine_rtf = duration / statistics.median(loop)
+    bare_rtf = duration / statistics.median(bare)
+    return {
+        "engine_rtf": engine_rtf,
+        "bare_step_rtf": bare_rtf,
+        "overhead": bare_rtf / engine_rtf,
+        "bare_step_us": statistics.median(bare) / steps * 1e6,
+        "engine_step_us": statistics.median(in_bullet) / steps * 1e6,
+        "engine_python_us": statistics.median(t - e for t, e in zip(loop, in_bullet)) / steps * 1e6,
+    }
 
 
 def engine_peak_rss_mb() -> float:
@@ -189,14 +192,9 @@ def run_benchmark(repeat: int = 5, batch_sets: int = 1000,
                            "repeat": repeat, "machine": machine()}
     out["analytic_s"] = analytic_seconds(scenario, repeat)
     say(f"analytic_s {out['analytic_s']:.3f}")
-    out["engine_rtf"] = engine_real_time_factor(scenario, engine_repeat)
-    say(f"engine_rtf {out['engine_rtf']:.2f}")
-    out["bare_step_rtf"] = bare_step_real_time_factor(scenario, engine_repeat)
-    say(f"bare_step_rtf {out['bare_step_rtf']:.2f}")
-    out["overhead"] = out["bare_step_rtf"] / out["engine_rtf"]
-    out["bare_step_us"] = 1e6 * scenario.run.dt / out["bare_step_rtf"]
-    out["engine_step_us"], out["engine_python_us"] = engine_step_breakdown(scenario, engine_repeat)
-    say(f"engine_step_us {out['engine_step_us']:.0f}, engine_python_us {out['engine_python_us']:.0f}")
+    out.update(engine_figures(scenario, engine_repeat))
+    say(f"engine_rtf {out['engine_rtf']:.2f}, bare_step_rtf {out['bare_step_rtf']:.2f}, "
+        f"engine_step_us {out['engine_step_us']:.0f}, engine_python_us {out['engine_python_us']:.0f}")
     out["peak_rss_mb"] = engine_peak_rss_mb()
     say(f"peak_rss_mb {out['peak_rss_mb']:.0f}")
     out["batch_sets"] = batch_sets
