@@ -34,6 +34,9 @@ import dataclasses
 import io
 import itertools
 import math
+import multiprocessing
+import os
+import signal
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -71,6 +74,7 @@ __all__ = [
     "BATCH_COLUMNS",
     "METRIC_UNITS",
     "BatchResult",
+    "available_cpus",
     "run_batch",
     "stack_params",
     "sweep",
@@ -205,10 +209,26 @@ def _as_lanes(value: Any, lanes: int) -> np.ndarray:
     return np.array(np.broadcast_to(np.asarray(value, dtype=float), (lanes,)))
 
 
+#: Fewest runs a worker process is given. A numpy call costs ~1 us whatever its length up to a
+#: thousand lanes or so, so halving a batch's lanes saves little of a tick: on this project's
+#: 2-core machine 1 000 runs of the 10 s benchmark took as long in two processes as in one,
+#: and 4 000 ran at 760 runs/s in two against 515 in one.
+MIN_RUNS_PER_WORKER = 1000
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (the default number of :func:`run_batch` workers)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def run_batch(
     scenarios: Sequence[Scenario],
     trajectories: bool | Sequence[str] = False,
     progress: Callable[[float], None] | None = None,
+    workers: int | None = 1,
 ) -> BatchResult:
     """Run scenarios on the analytic engine together, as arrays; summarise each run.
 
@@ -227,7 +247,13 @@ def run_batch(
         8 bytes x 19 columns x ticks x runs, 1.5 GB for 1 000 runs of 10 s); a sequence of
         column names keeps those only; False none.
     progress : callable, optional
-        Called with the simulated time (s) after each tick of each group.
+        Called with the simulated time (s) after each tick of each group (with workers: the
+        slowest worker's, every 0.05 s).
+    workers : int or None
+        Processes to share the runs among, each integrating a contiguous slice of them (at
+        least :data:`MIN_RUNS_PER_WORKER` runs each, so small batches stay in this process);
+        None: :func:`available_cpus`. A run computes the same bits whichever process or lanes
+        it shares: every lane's arithmetic is its own.
 
     Returns
     -------
@@ -237,7 +263,7 @@ def run_batch(
     Raises
     ------
     ValueError
-        No scenarios, or an unknown column name.
+        No scenarios, an unknown column name, or fewer than one worker.
     """
     scenarios = list(scenarios)
     if not scenarios:
@@ -252,6 +278,19 @@ def run_batch(
         if unknown:
             raise ValueError(f"unknown trajectory column(s) {unknown}; allowed: "
                              + ", ".join(BATCH_COLUMNS))
+    if workers is None:
+        workers = available_cpus()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a whole number >= 1 or None, not {workers!r}")
+    workers = min(workers, len(scenarios) // MIN_RUNS_PER_WORKER)
+    if workers > 1:
+        return _run_in_workers(scenarios, names, progress, workers)
+    return _run_here(scenarios, names, progress)
+
+
+def _run_here(scenarios: list[Scenario], names: list[str],
+              progress: Callable[[float], None] | None) -> BatchResult:
+    """:func:`run_batch` in this process: the groups one after the other."""
     groups: dict[tuple, list[int]] = {}
     for index, scenario in enumerate(scenarios):
         groups.setdefault(_time_base(scenario), []).append(index)
@@ -265,18 +304,78 @@ def run_batch(
             summaries[index] = group.summary(lane)
             rows[index] = group.rows[lane]
         parts.append((indices, group.columns))
-    columns = None
-    if names:
-        if len(parts) == 1:  # one group, in the order given: no copy
-            columns = parts[0][1]
-        else:
-            length = int(rows.max())
-            columns = {n: np.full((length, len(scenarios)), np.nan) for n in names}
-            for indices, data in parts:
-                for n in names:
-                    columns[n][:len(data[n]), indices] = data[n]
-    units = {n: COLUMN_UNITS.get(n, "") for n in names}
-    return BatchResult(scenarios, summaries, rows, columns, units)
+    return BatchResult(scenarios, summaries, rows, _merge_columns(parts, rows, names),
+                       {n: COLUMN_UNITS.get(n, "") for n in names})
+
+
+def _merge_columns(parts: list[tuple[list[int], dict[str, np.ndarray] | None]], rows: np.ndarray,
+                   names: list[str]) -> dict[str, np.ndarray] | None:
+    """One table per column from the parts' tables (runs ``indices`` of each), NaN-padded."""
+    if not names:
+        return None
+    if len(parts) == 1 and parts[0][0] == list(range(len(rows))):  # in order: no copy
+        return parts[0][1]
+    length = int(rows.max())
+    columns = {n: np.full((length, len(rows)), np.nan) for n in names}
+    for indices, data in parts:
+        for n in names:
+            columns[n][:len(data[n]), indices] = data[n]
+    return columns
+
+
+#: Each worker's simulated time (s), for the parent's progress: set by _worker_start.
+_worker_clock: Any = None
+
+
+def _worker_start(clock: Any) -> None:
+    """Initialise a worker process: the parent alone handles Ctrl-C and termination."""
+    global _worker_clock
+    _worker_clock = clock
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not a handler inherited from the parent
+
+
+def _worker_run(slot: int, scenarios: list[Scenario], names: list[str]) -> tuple:
+    """One worker's slice of a batch: its summaries, rows and columns."""
+    clock = _worker_clock
+
+    def tick(t: float) -> None:
+        clock[slot] = t
+
+    result = _run_here(scenarios, names, tick)
+    return result.summaries, result.rows, result.columns
+
+
+def _run_in_workers(scenarios: list[Scenario], names: list[str],
+                    progress: Callable[[float], None] | None, workers: int) -> BatchResult:
+    """:func:`run_batch` over ``workers`` processes, a contiguous slice of the runs each."""
+    bounds = [round(k * len(scenarios) / workers) for k in range(workers + 1)]
+    slices = [list(range(a, b)) for a, b in zip(bounds[:-1], bounds[1:])]
+    # fork: the workers need nothing re-imported or re-run (spawn would re-run the caller's
+    # script), and this process runs no threads of ours between groups.
+    context = multiprocessing.get_context("fork")
+    clock = context.RawArray("d", workers)
+    pool = context.Pool(workers, initializer=_worker_start, initargs=(clock,))
+    try:
+        pending = [pool.apply_async(_worker_run, (k, [scenarios[i] for i in indices], names))
+                   for k, indices in enumerate(slices)]
+        for job in pending:
+            while not job.ready():
+                job.wait(0.05)
+                if progress is not None:
+                    progress(min(clock))
+        outputs = [job.get() for job in pending]
+        pool.close()
+    finally:
+        pool.terminate()  # at once, also when interrupted or a worker failed
+        pool.join()
+    summaries: list[dict[str, Any]] = []
+    rows = np.concatenate([np.asarray(out[1], dtype=int) for out in outputs])
+    for out in outputs:
+        summaries.extend(out[0])
+    parts = [(indices, out[2]) for indices, out in zip(slices, outputs)]
+    return BatchResult(scenarios, summaries, rows, _merge_columns(parts, rows, names),
+                       {n: COLUMN_UNITS.get(n, "") for n in names})
 
 
 class _Group:
@@ -663,6 +762,7 @@ def sweep(
     grid: Mapping[str, Sequence[object]],
     source: str = "<sweep>",
     progress: Callable[[float], None] | None = None,
+    workers: int | None = 1,
 ) -> list[tuple[dict[str, object], dict[str, Any]]]:
     """Run the Cartesian product of dotted-key settings on a parsed scenario.
 
@@ -684,7 +784,7 @@ def sweep(
         ``"table.key"`` to the values to try, e.g. ``{"terrain.kw": [0.02, 0.25]}``.
     source : str
         Named in error messages and kept as each scenario's ``source`` (the file's path).
-    progress : callable, optional
+    progress, workers :
         As for :func:`run_batch`.
 
     Returns
@@ -710,7 +810,7 @@ def sweep(
     settings = [dict(zip(keys, combo)) for combo in itertools.product(*value_lists)]
     scenarios = [scenario_from_dict(apply_overrides(dict(base), combo), source)
                  for combo in settings]
-    result = run_batch(scenarios, progress=progress)
+    result = run_batch(scenarios, progress=progress, workers=workers)
     return list(zip(settings, result.summaries))
 
 

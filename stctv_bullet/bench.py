@@ -15,7 +15,8 @@ in one process. The scenario is ``accel_frozen_snow`` lengthened to 10 s.
   bare: its solver works on a vehicle moving under the shear rather than one spinning its
   tracks in place (the engine runs and the bare runs are interleaved: :func:`engine_figures`);
 - ``peak_rss_mb``: peak resident memory of a process that makes one engine run (MB);
-- ``batch_runs_per_s``: analytic runs per second when many parameter sets run at once.
+- ``batch_runs_per_s``: analytic runs per second when many parameter sets run at once, as a
+  sweep runs them (``batch_workers`` processes: ``batch.MIN_RUNS_PER_WORKER`` sets each at least).
 """
 
 from __future__ import annotations
@@ -148,9 +149,10 @@ def engine_peak_rss_mb() -> float:
     return int(out.stdout.strip().splitlines()[-1]) / 1024.0  # Linux reports kB
 
 
-def batch_runs_per_second(scenario: Scenario, sets: int, repeat: int) -> float | None:
-    """Analytic runs per second with ``sets`` parameter sets integrated at once, or None when
-    the batch path is not available."""
+def batch_runs_per_second(scenario: Scenario, sets: int, repeat: int,
+                          workers: int | None = 1) -> float | None:
+    """Analytic runs per second with ``sets`` parameter sets integrated at once (shared among
+    ``workers`` processes: ``batch.run_batch``), or None when the batch path is not available."""
     try:
         from .batch import run_batch
     except ImportError:
@@ -159,7 +161,7 @@ def batch_runs_per_second(scenario: Scenario, sets: int, repeat: int) -> float |
     scenarios = [replace(scenario, controller=replace(scenario.controller, eta=eta),
                          sensors=replace(scenario.sensors, seed=k + 1))
                  for k, eta in enumerate(etas)]
-    return sets / _median_time(lambda: run_batch(scenarios), repeat)
+    return sets / _median_time(lambda: run_batch(scenarios, workers=workers), repeat)
 
 
 def machine() -> dict[str, Any]:
@@ -198,7 +200,11 @@ def run_benchmark(repeat: int = 5, batch_sets: int = 1000,
     out["peak_rss_mb"] = engine_peak_rss_mb()
     say(f"peak_rss_mb {out['peak_rss_mb']:.0f}")
     out["batch_sets"] = batch_sets
-    out["batch_runs_per_s"] = batch_runs_per_second(scenario, batch_sets, 3)
+    from .batch import MIN_RUNS_PER_WORKER, available_cpus
+
+    # As a sweep runs them: shared among the CPUs when there are enough sets for it.
+    out["batch_workers"] = max(1, min(available_cpus(), batch_sets // MIN_RUNS_PER_WORKER))
+    out["batch_runs_per_s"] = batch_runs_per_second(scenario, batch_sets, 3, workers=None)
     if out["batch_runs_per_s"] is not None:
-        say(f"batch_runs_per_s {out['batch_runs_per_s']:.0f}")
+        say(f"batch_runs_per_s {out['batch_runs_per_s']:.0f} ({out['batch_workers']} process(es))")
     return out

@@ -226,6 +226,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if not args.set:
         raise CliError("sweep needs at least one --set table.key=v1,v2,...")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers must be 1 or more, not {args.workers}")
     grid = dict(parse_sweep_assignment(text) for text in args.set)
     try:
         path = find_scenario(args.scenario)
@@ -247,7 +249,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 last[0] = t
 
         try:
-            rows = sweep(base, grid, source=str(path), progress=progress)
+            rows = sweep(base, grid, source=str(path), progress=progress, workers=args.workers)
         finally:
             bar.close()
     except ScenarioError as err:
@@ -278,7 +280,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             ("engine_step_us", "us", "Bullet's step in the closed loop"),
             ("engine_python_us", "us", "the rest of a closed-loop step"),
             ("peak_rss_mb", "MB", "peak memory of an engine run"),
-            ("batch_runs_per_s", "1/s", f"analytic runs per s, {args.batch_sets} sets at once")]
+            ("batch_runs_per_s", "1/s", f"analytic runs per s, {args.batch_sets} sets at once "
+                                        f"({results.get('batch_workers')} process(es))")]
     for key, unit, meaning in rows:
         value = results.get(key)
         text = "-" if value is None else f"{value:.3f}" if value < 10 else f"{value:.1f}"
@@ -330,6 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_sweep.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=V1,V2,...",
                          help="values of a key to sweep; several --set make a Cartesian grid")
     p_sweep.add_argument("--out", help="CSV file (default results/<scenario>_sweep.csv)")
+    p_sweep.add_argument("--workers", type=int, default=None,
+                         help="processes to share the runs among (default: the CPUs this "
+                              "process may use; 1000 runs a process at least)")
     p_sweep.set_defaults(func=cmd_sweep)
 
     p_bench = sub.add_parser("bench", help="benchmark both engines (not a test)")

@@ -305,3 +305,32 @@ def test_runs_with_different_numbers_of_stable_substeps_match_their_single_runs(
     result = run_batch(lanes)
     for k, lane in enumerate(lanes):
         assert_same_summary(result.summaries[k], single(lane).summary())
+
+
+def test_worker_processes_compute_the_same_bits_as_one_process(monkeypatch) -> None:
+    """Runs of two time bases and both sensor kinds, shared among three processes (each
+    slice cutting across the groups), give the very summaries and trajectories of one process."""
+    monkeypatch.setattr(batch, "MIN_RUNS_PER_WORKER", 2)
+    short = dict(duration=0.6)
+    realistic = [changed(s, run=short) for s in mixed_runs(False)]
+    ideal = [changed(s, run=dict(duration=0.4)) for s in mixed_runs(True)[:4]]
+    runs = realistic[:5] + ideal + realistic[5:]  # slices of 4: the second and third mix groups
+    here = run_batch(runs, trajectories=True, workers=1)
+    seen: list[float] = []
+    shared = run_batch(runs, trajectories=True, workers=3, progress=seen.append)
+    assert shared.summaries == here.summaries
+    assert list(shared.rows) == list(here.rows)
+    for name, column in here.columns.items():
+        assert np.array_equal(shared.columns[name], column, equal_nan=True), name
+    assert seen and max(seen) <= 0.6
+
+
+def test_small_batches_stay_in_this_process_and_bad_worker_counts_are_refused(monkeypatch) -> None:
+    started = []
+    monkeypatch.setattr(batch, "_run_in_workers", lambda *a: started.append(a))
+    run = changed(shipped("accel_frozen_snow", True), run=dict(duration=0.01))
+    result = run_batch([run] * 3, workers=None)  # fewer than MIN_RUNS_PER_WORKER a process
+    assert not started and len(result) == 3
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="workers"):
+            run_batch([run], workers=bad)

@@ -157,6 +157,7 @@ def test_sweep_writes_one_row_per_combination_equal_to_single_runs(tmp_path: Pat
     (["--set", "controller.lam=4,-1"], ["lam", ">= 0"]),
     (["--set", "controller.lam"], ["table.key=v1,v2"]),
     ([], ["--set"]),
+    (["--set", "controller.lam=4,8", "--workers", "0"], ["--workers", "1 or more"]),
 ])
 def test_sweep_bad_input(args: list[str], words: list[str], tmp_path: Path, capsys) -> None:
     out = tmp_path / "sweep.csv"
