@@ -59,6 +59,37 @@ def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: i
     assert np.all(np.isfinite(cols["va"]))
 
 
+def _children(pid: int) -> list[int]:
+    """Live child processes of ``pid`` (Linux /proc)."""
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(x) for x in path.read_text().split()] if path.exists() else []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_stops_a_sweep_and_its_worker_processes(tmp_path: Path, sig: int,
+                                                         status: int) -> None:
+    out = tmp_path / "sweep" / "s.csv"
+    seeds = ",".join(str(k) for k in range(1, 2001))  # 2 000 sets: two workers where 2 CPUs
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stctv_bullet", "sweep", "accel_frozen_snow", "--workers", "2",
+         "--set", f"sensors.seed={seeds}", "--set", "scenario.duration=60", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(_children(proc.pid)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, "the sweep did not start its workers"
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == status, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    for pid in workers:  # none left running
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+
+
 class DivergingPlant(AnalyticPlant):
     """The paper's plant, made to fail its health check at t = 0.5 s."""
 
