@@ -17,6 +17,7 @@ from .terrain import (
     internal_resistance,
     motion_resistance,
     peak_slip,
+    slip_ratio,
     tractive_force,
 )
 
@@ -72,7 +73,27 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
     out["metrics"] = side
     if "bullet" in (reference.engine, other.engine):
         out["load_transfer_estimate"] = load_transfer_estimate(reference)
+    if "va_sensor_mount" in b:
+        out["sensor_placement"] = sensor_placement_effect(b, SLIP_COMPARISON_START)
     return out
+
+
+def sensor_placement_effect(columns: Mapping[str, np.ndarray], start: float) -> dict[str, Any]:
+    """How far the radar's mount moves apart from the vehicle on a pitching hull.
+
+    From an engine trajectory with ``va_sensor_mount``: the RMS and largest difference of the
+    mount's speed from ``va`` (m/s), and the mean absolute difference, after ``start`` (s), of
+    the slip the mount's speed gives from the true slip (-): what placement alone puts into
+    the controller's input, before any sensor error.
+    """
+    lead = columns["va_sensor_mount"] - columns["va"]
+    rms, largest = rms_and_max(columns["va_sensor_mount"], columns["va"])
+    late = columns["t"] >= start
+    seen = slip_ratio(columns["va_sensor_mount"], columns["vt"])
+    slip_effect = float(np.mean(np.abs(seen - columns["slip"])[late])) if late.any() else None
+    return {"mount_speed_minus_va_rms": rms, "mount_speed_minus_va_max": largest,
+            "mount_speed_minus_va_mean": float(np.mean(lead)) if len(lead) else None,
+            "slip_at_mount_mean_abs_diff_after_1s": slip_effect}
 
 
 def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:

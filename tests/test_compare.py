@@ -62,6 +62,11 @@ def test_load_transfer_explains_the_default_engines_difference(name: str, ideal:
     if shipped(name).controller.enabled:
         # the controller holds the same slip on both plants
         assert m["slip_mean_abs_diff_after_1s"] <= 0.02
+    # Sensor placement: the radar's mount runs up to 0.06-0.1 m/s apart from the centre of mass
+    # while the hull pitches, but after the first second it shifts the slip by 5e-5 to 5e-4.
+    placement = m["sensor_placement"]
+    assert placement["mount_speed_minus_va_max"] > 0.02
+    assert placement["slip_at_mount_mean_abs_diff_after_1s"] < 0.002
 
 
 def test_closed_loop_is_stable_on_the_stiff_literature_snow() -> None:
