@@ -238,6 +238,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         prepare_output_dir(out.parent)
         from tqdm import tqdm
 
+        # No monitor thread: the batch may fork worker processes, which a running thread makes
+        # unsafe (a lock held at the fork stays held in the child).
+        tqdm.monitor_interval = 0
         # Simulated seconds of the batch (all parameter sets advance together).
         bar = tqdm(total=None, unit="s", delay=1.0, file=sys.stderr, disable=None, leave=False,
                    desc=f"sweep {name}", bar_format="{desc}: {n:.2f} s simulated [{elapsed}]")
