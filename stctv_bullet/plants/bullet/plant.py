@@ -122,7 +122,6 @@ class BulletPlant:
         n = v.road_wheels_per_side
         self._n_wheels = len(stations)
         self._n_per_side = n
-        self._wheel_side = [0 if st.side == "left" else 1 for st in stations]
         piece = v.track_length / n
         # Wheel k of a side (0 = front) carries the k-th fifth of the contact behind its front.
         self._piece_bounds = [(st.index * piece, (st.index + 1) * piece) for st in stations]
@@ -233,7 +232,6 @@ class BulletPlant:
         # The gears as positions in that read-out: (sprocket slot, geared joint slot, r_j / r_s).
         slot = {j: k for k, j in enumerate(self._state_joints)}
         self._gear_slots = [(slot[s], slot[j], ratio) for s, j, ratio in self._gears]
-        # Per road wheel: (link, side 0 = left, piece start, piece end behind the contact front).
         # The link that carries each road wheel's contact, left front to back then right.
         self._wheel_links = list(self._wheels)
         slot_of_link = [-1] * (max(joints.values()) + 1)
