@@ -117,6 +117,7 @@ def run_closed_loop(
     radius = scenario.vehicle.r
     release_speed = scenario.controller.brake_release_speed
     controller_on = scenario.controller.enabled
+    braking = scenario.braking
 
     try:
         state: PlantState = plant.reset()
@@ -132,15 +133,16 @@ def run_closed_loop(
                 est.va, est.vt, est.slip, out.s, out.phi,
                 out.torque_cmd, torque, state.traction, est.traction, state.resistance,
                 state.accel, est.accel, state.distance,
-                float(controller_on and not (scenario.braking and est.va < release_speed)),
-                *(state.extra[name] for name in extra_names),
+                float(controller_on and not (braking and est.va < release_speed)),
+                *map(state.extra.__getitem__, extra_names),
             )
-            if not all(math.isfinite(x) for x in row[:5]):
+            # The first five columns are finite when the true speeds are.
+            if not (math.isfinite(va) and math.isfinite(vt)):
                 raise PlantDivergence(tick * period, "non-finite speeds")
             trajectory.append(row)
             if progress is not None:
                 progress(tick * period)
-            if scenario.braking and va <= STOP_SPEED:
+            if braking and va <= STOP_SPEED:
                 result.status = "stopped"
                 break
             if tick == ticks:
