@@ -283,7 +283,7 @@ def run_batch(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a whole number >= 1 or None, not {workers!r}")
     workers = min(workers, len(scenarios) // MIN_RUNS_PER_WORKER)
-    if workers > 1:
+    if workers > 1 and "fork" in multiprocessing.get_all_start_methods():  # not on Windows
         return _run_in_workers(scenarios, names, progress, workers)
     return _run_here(scenarios, names, progress)
 
