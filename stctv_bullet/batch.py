@@ -252,8 +252,9 @@ def run_batch(
     workers : int or None
         Processes to share the runs among, each integrating a contiguous slice of them (at
         least :data:`MIN_RUNS_PER_WORKER` runs each, so small batches stay in this process);
-        None: :func:`available_cpus`. A run computes the same bits whichever process or lanes
-        it shares: every lane's arithmetic is its own.
+        None: :func:`available_cpus`. Forked, so only where the platform forks (Linux, macOS);
+        elsewhere the runs stay in this process. A run computes the same bits whichever process
+        or lanes it shares: every lane's arithmetic is its own.
 
     Returns
     -------
