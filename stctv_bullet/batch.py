@@ -58,6 +58,7 @@ from .estimators import ESTIMATORS, GroundSpeedFilter, estimate_state
 from .params import Scenario
 from .plants.analytic import PlantModel, plant_forces, stable_rk4_step, vehicle_acceleration
 from .plants.base import PlantDivergence
+from .results import METRIC_UNITS as RUN_METRIC_UNITS
 from .results import (
     COLUMN_UNITS,
     SETTLING_BAND,
@@ -79,6 +80,7 @@ __all__ = [
     "stack_params",
     "sweep",
     "sweep_csv_text",
+    "worker_count",
     "write_sweep_csv",
 ]
 
@@ -90,26 +92,13 @@ ENGINE = "analytic"
 #: Ticks of noise drawn per run at a time (memory: 16 bytes x runs x ticks).
 NOISE_BLOCK = 512
 
-#: The metrics of a sweep's CSV, in column order, with their units.
-METRIC_UNITS: dict[str, str] = {
-    "status": "",
-    "final_speed": "m/s",
-    "distance": "m",
-    "max_slip": "-",
-    "final_slip": "-",
-    "slip_target": "-",
-    "settling_time": "s",
-    "stop_time": "s",
-    "stop_distance": "m",
-    "duration": "s",
-    "reason": "",
-}
+#: The columns of a sweep's CSV after the swept keys, in order, with their units: how a run
+#: ended, its summary metrics (``results.METRIC_UNITS``) and why it ended early.
+METRIC_UNITS: dict[str, str] = {"status": "", **RUN_METRIC_UNITS, "reason": ""}
 
-#: The trajectory columns the batch produces (those of ``loop.run_closed_loop`` on the analytic
-#: plant, which adds none).
-BATCH_COLUMNS = ("t", "va", "vt", "omega", "slip", "va_meas", "vt_meas", "slip_meas", "s", "phi",
-                 "torque_cmd", "torque", "traction", "traction_est", "resistance", "accel",
-                 "accel_est", "distance", "tc_active")
+#: The trajectory columns the batch produces: those of ``loop.run_closed_loop`` on the analytic
+#: plant, which adds none.
+BATCH_COLUMNS = tuple(COLUMN_UNITS)
 
 
 def _time_base(scenario: Scenario) -> tuple[float, float, float, bool]:
@@ -279,14 +268,29 @@ def run_batch(
         if unknown:
             raise ValueError(f"unknown trajectory column(s) {unknown}; allowed: "
                              + ", ".join(BATCH_COLUMNS))
+    workers = worker_count(len(scenarios), workers)
+    if workers > 1:
+        return _run_in_workers(scenarios, names, progress, workers)
+    return _run_here(scenarios, names, progress)
+
+
+def worker_count(runs: int, workers: int | None = None) -> int:
+    """Processes :func:`run_batch` uses for ``runs`` runs when asked for ``workers`` (None: the
+    CPUs): at least :data:`MIN_RUNS_PER_WORKER` runs each, and one where the platform cannot
+    fork (Windows).
+
+    Raises
+    ------
+    ValueError
+        ``workers`` not a whole number >= 1 or None.
+    """
     if workers is None:
         workers = available_cpus()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a whole number >= 1 or None, not {workers!r}")
-    workers = min(workers, len(scenarios) // MIN_RUNS_PER_WORKER)
-    if workers > 1 and "fork" in multiprocessing.get_all_start_methods():  # not on Windows
-        return _run_in_workers(scenarios, names, progress, workers)
-    return _run_here(scenarios, names, progress)
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    return max(1, min(workers, runs // MIN_RUNS_PER_WORKER))
 
 
 def _run_here(scenarios: list[Scenario], names: list[str],
@@ -305,8 +309,15 @@ def _run_here(scenarios: list[Scenario], names: list[str],
             summaries[index] = group.summary(lane)
             rows[index] = group.rows[lane]
         parts.append((indices, group.columns))
+    return _batch_result(scenarios, summaries, rows, parts, names)
+
+
+def _batch_result(scenarios: list[Scenario], summaries: list[dict[str, Any]], rows: np.ndarray,
+                  parts: list[tuple[list[int], dict[str, np.ndarray] | None]],
+                  names: list[str]) -> BatchResult:
+    """The :class:`BatchResult` of runs whose tables came in ``parts`` (runs ``indices`` each)."""
     return BatchResult(scenarios, summaries, rows, _merge_columns(parts, rows, names),
-                       {n: COLUMN_UNITS.get(n, "") for n in names})
+                       {n: COLUMN_UNITS[n] for n in names})
 
 
 def _merge_columns(parts: list[tuple[list[int], dict[str, np.ndarray] | None]], rows: np.ndarray,
@@ -375,8 +386,7 @@ def _run_in_workers(scenarios: list[Scenario], names: list[str],
     for out in outputs:
         summaries.extend(out[0])
     parts = [(indices, out[2]) for indices, out in zip(slices, outputs)]
-    return BatchResult(scenarios, summaries, rows, _merge_columns(parts, rows, names),
-                       {n: COLUMN_UNITS.get(n, "") for n in names})
+    return _batch_result(scenarios, summaries, rows, parts, names)
 
 
 class _Group:
@@ -574,8 +584,9 @@ class _Group:
         return summary
 
 
-#: Draw the next block of noise in a worker thread (False: in the loop; same numbers). The
-#: thread pays where a core is free: ~40 us a tick for 1 000 runs on this project's machines.
+#: Draw the next block of noise in a worker thread (False: in the loop; the same numbers,
+#: tested). Measured on this project's 2-core machine with 1 000 runs of the 10 s benchmark:
+#: 250 runs/s threaded against 252 in the loop (medians of 4), so neither way pays.
 _THREADED_NOISE = True
 
 

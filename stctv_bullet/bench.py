@@ -125,13 +125,15 @@ def engine_figures(scenario: Scenario, repeat: int) -> dict[str, float]:
     duration = scenario.run.duration
     engine_rtf = duration / statistics.median(loop)
     bare_rtf = duration / statistics.median(bare)
+    # The split of the median loop: the two parts add up to it.
+    loop_s, bullet_s = statistics.median(loop), statistics.median(in_bullet)
     return {
         "engine_rtf": engine_rtf,
         "bare_step_rtf": bare_rtf,
         "overhead": bare_rtf / engine_rtf,
         "bare_step_us": statistics.median(bare) / steps * 1e6,
-        "engine_step_us": statistics.median(in_bullet) / steps * 1e6,
-        "engine_python_us": statistics.median(t - e for t, e in zip(loop, in_bullet)) / steps * 1e6,
+        "engine_step_us": bullet_s / steps * 1e6,
+        "engine_python_us": (loop_s - bullet_s) / steps * 1e6,
     }
 
 
@@ -150,13 +152,11 @@ def engine_peak_rss_mb() -> float:
 
 
 def batch_runs_per_second(scenario: Scenario, sets: int, repeat: int,
-                          workers: int | None = 1) -> float | None:
+                          workers: int | None = 1) -> float:
     """Analytic runs per second with ``sets`` parameter sets integrated at once (shared among
-    ``workers`` processes: ``batch.run_batch``), or None when the batch path is not available."""
-    try:
-        from .batch import run_batch
-    except ImportError:
-        return None
+    ``workers`` processes: ``batch.run_batch``)."""
+    from .batch import run_batch
+
     etas = [8_000.0 + 16_000.0 * k / max(sets - 1, 1) for k in range(sets)]
     scenarios = [replace(scenario, controller=replace(scenario.controller, eta=eta),
                          sensors=replace(scenario.sensors, seed=k + 1))
@@ -200,11 +200,10 @@ def run_benchmark(repeat: int = 5, batch_sets: int = 1000,
     out["peak_rss_mb"] = engine_peak_rss_mb()
     say(f"peak_rss_mb {out['peak_rss_mb']:.0f}")
     out["batch_sets"] = batch_sets
-    from .batch import MIN_RUNS_PER_WORKER, available_cpus
+    from .batch import worker_count
 
     # As a sweep runs them: shared among the CPUs when there are enough sets for it.
-    out["batch_workers"] = max(1, min(available_cpus(), batch_sets // MIN_RUNS_PER_WORKER))
+    out["batch_workers"] = worker_count(batch_sets)
     out["batch_runs_per_s"] = batch_runs_per_second(scenario, batch_sets, 3, workers=None)
-    if out["batch_runs_per_s"] is not None:
-        say(f"batch_runs_per_s {out['batch_runs_per_s']:.0f} ({out['batch_workers']} process(es))")
+    say(f"batch_runs_per_s {out['batch_runs_per_s']:.0f} ({out['batch_workers']} process(es))")
     return out

@@ -58,6 +58,19 @@ COLUMN_DESCRIPTIONS: dict[str, str] = {
     "tc_active": "1 when the traction controller set the torque, 0 when the driver's demand did",
 }
 
+#: The summary metrics of a run, in the sweep CSV's column order, with their units.
+METRIC_UNITS: dict[str, str] = {
+    "final_speed": "m/s",
+    "distance": "m",
+    "max_slip": "-",
+    "final_slip": "-",
+    "slip_target": "-",
+    "settling_time": "s",
+    "stop_time": "s",
+    "stop_distance": "m",
+    "duration": "s",
+}
+
 #: Band around the slip target that counts as settled (-).
 SETTLING_BAND = 0.02
 

@@ -19,7 +19,7 @@ from .loop import RunResult, run_closed_loop
 from .params import Scenario
 from .plants.base import Plant
 from .plots import plot_run
-from .results import COLUMN_DESCRIPTIONS, atomic_write_text, json_text
+from .results import COLUMN_DESCRIPTIONS, METRIC_UNITS, atomic_write_text, json_text
 from .terrain import peak_slip
 
 #: Engines by name; the first is the default of ``run``.
@@ -106,11 +106,6 @@ def summary_document(result: RunResult) -> dict[str, Any]:
     scenario = result.scenario
     units = result.trajectory.units
     metrics = result.summary()
-    metric_units = {
-        "duration": "s", "final_speed": "m/s", "distance": "m", "max_slip": "-",
-        "final_slip": "-", "slip_target": "-", "settling_time": "s", "stop_time": "s",
-        "stop_distance": "m",
-    }
     return {
         "scenario": scenario.name,
         "description": scenario.description,
@@ -124,8 +119,8 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "terrain": scenario.terrain_preset,
         "sensors": "ideal" if scenario.sensors.ideal else f"realistic, seed {scenario.sensors.seed}",
         "traction_control": scenario.controller.enabled,
-        "metrics": {k: v for k, v in metrics.items() if k in metric_units},
-        "metric_units": {k: u for k, u in metric_units.items() if k in metrics},
+        "metrics": {k: v for k, v in metrics.items() if k in METRIC_UNITS},
+        "metric_units": {k: u for k, u in METRIC_UNITS.items() if k in metrics},
         "settling_band": 0.02,
         "rows": len(result.trajectory),
         "columns": {

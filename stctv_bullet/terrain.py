@@ -488,7 +488,6 @@ class TrackShear:
             raise ValueError(f"piece edges must increase, got {self.edges}")
         self.lengths = tuple(b - a for a, b in zip(self.edges, self.edges[1:]))
         self.track_width = track_width
-        self.terrain = terrain
         self._cohesion = terrain.c
         self._tan_phi = terrain.tan_phi
         self._kr = terrain.kr
@@ -514,21 +513,6 @@ class TrackShear:
                 out.append(_piece_force(sign, scale, length, load, width, cohesion, tan_phi,
                                         integrals[k + 1] - integrals[k], _ScalarOps))
         return out
-
-
-def contiguous_piece_forces(
-    slip: float,
-    edges: list[float],
-    loads: list[float],
-    track_width: float,
-    terrain: TerrainParams,
-) -> list[float]:
-    """Tractive forces of a track's contact cut into pieces that follow one another (N).
-
-    :meth:`TrackShear.forces` for a one-off call: pieces ``edges[k]..edges[k+1]`` (m behind
-    the front of the contact) carrying ``loads[k]`` (N).
-    """
-    return TrackShear(edges, track_width, terrain).forces(slip, loads)
 
 
 def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:

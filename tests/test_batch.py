@@ -234,7 +234,18 @@ def test_sweep_csv_has_one_row_per_combination(tmp_path) -> None:
 
 
 def test_batch_produces_every_column_of_the_loop() -> None:
-    assert set(COLUMN_UNITS) <= set(BATCH_COLUMNS)
+    run = changed(shipped("accel_frozen_snow", True), run=dict(duration=0.01))
+    assert list(run_batch([run], trajectories=True).columns) == single(run).trajectory.names
+
+
+def test_noise_drawn_in_the_loop_gives_the_threaded_numbers(monkeypatch) -> None:
+    runs = [changed(shipped("accel_frozen_snow", False), run=dict(duration=0.8),
+                    sensors=dict(seed=seed)) for seed in (1, 2)]
+    threaded = run_batch(runs, trajectories=["va_meas"])
+    monkeypatch.setattr(batch, "_THREADED_NOISE", False)
+    in_loop = run_batch(runs, trajectories=["va_meas"])
+    assert in_loop.summaries == threaded.summaries
+    assert np.array_equal(in_loop.columns["va_meas"], threaded.columns["va_meas"])
 
 
 def test_transcendentals_of_the_state_are_numpys_on_both_paths() -> None:

@@ -163,13 +163,13 @@ def test_resistance_vanishes_at_rest_and_opposes_motion() -> None:
 
 @pytest.mark.parametrize("slip", [0.0, 1e-7, 0.0176, 0.2, -0.5, 1.0])
 def test_contiguous_pieces_equal_the_general_piece_law(slip: float) -> None:
-    """The engine's per-edge fast path gives the same forces as piece_tractive_force, and no
-    force (not even cohesion) on a piece without load."""
-    from stctv_bullet.terrain import contiguous_piece_forces
+    """The engine's per-edge fast path (TrackShear) gives the same forces as
+    piece_tractive_force, and no force (not even cohesion) on a piece without load."""
+    from stctv_bullet.terrain import TrackShear
 
     edges = list(np.linspace(0.0, VEHICLE.track_length, 6))
     loads = [10_000.0, 12_000.0, 0.0, 9_000.0, 15_000.0]
-    fast = contiguous_piece_forces(slip, edges, loads, VEHICLE.track_width, SNOW)
+    fast = TrackShear(edges, VEHICLE.track_width, SNOW).forces(slip, loads)
     general = piece_tractive_force(slip, np.array(edges[:-1]), np.array(edges[1:]),
                                    np.array(loads), VEHICLE.track_width, SNOW)
     general = np.where(np.array(loads) > 0.0, general, 0.0)
