@@ -102,7 +102,7 @@ class ControlLaw:
         self.terrain = terrain
         self.slip_target = i_d = slip_target
         self.boundary_layer = boundary_layer
-        self.braking = braking = driver_torque < 0.0
+        braking = driver_torque < 0.0
         self.driver = driver_torque
         self.enabled = params.enabled
         b3 = vehicle.r / vehicle.jw

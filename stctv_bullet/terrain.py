@@ -111,9 +111,7 @@ class _ScalarOps:
     floor = staticmethod(math.floor)
     ceil = staticmethod(math.ceil)
     isnan = staticmethod(math.isnan)
-    isfinite = staticmethod(math.isfinite)
     nan = math.nan
-    inf = math.inf
 
     @staticmethod
     def where(condition: bool, a: float, b: float) -> float:
@@ -122,14 +120,6 @@ class _ScalarOps:
     @staticmethod
     def sign(x: float) -> float:
         return float((x > 0.0) - (x < 0.0))
-
-    @staticmethod
-    def any(condition: bool) -> bool:
-        return bool(condition)
-
-    @staticmethod
-    def all(condition: bool) -> bool:
-        return bool(condition)
 
 
 # Reductions called as ufunc methods: ndarray.min() and friends go through Python wrappers
@@ -645,10 +635,6 @@ class TerrainModel:
         self._traction_terms = _traction_terms(weight, vehicle, terrain)
         self._resistance_terms = _resistance_terms(weight, vehicle, terrain)
         self._tw0 = vehicle.tw0
-
-    def slip(self, va: Number, vt: Number) -> Number:
-        """Unified slip ratio (-), as :func:`slip_ratio`."""
-        return _slip(va, vt, self.xp)
 
     def slip_and_denominator(self, va: Number, vt: Number,
                              abs_va: Number | None = None) -> tuple[Number, Number]:

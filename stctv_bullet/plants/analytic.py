@@ -249,17 +249,6 @@ class AnalyticPlant:
         self._time = 0.0
         self._steps = 0
 
-    def derivatives(
-        self, va: float, vt: float, torque: float
-    ) -> tuple[float, float, float, float]:
-        """Right-hand side of eq. 2-3 and the kinematics: (va', vt', distance', angle').
-
-        A negative (braking) torque on a track at rest holds it there instead of reversing it.
-        """
-        m = self.model
-        dva, dvt = plant_rates(vt, plant_forces(va, vt, m), m.drive_rate(torque), torque < 0.0, m)
-        return dva, dvt, va, vt / m.r
-
     def reset(self) -> PlantState:
         """Start from the scenario's initial speeds; return that state."""
         init = self._scenario.initial
