@@ -223,6 +223,8 @@ class ControlOutput:
     phi: float
     #: The estimate the law used.
     estimate: Estimate
+    #: Whether the law, rather than the driver's demand, set the command.
+    active: bool = True
 
 
 class StctvController:
@@ -259,5 +261,6 @@ class StctvController:
         phi = self._phi
         torque, s = control_torque(est, phi, self._law)
         self._phi = advance_layer(phi, self._law)
-        torque = bound_torque(torque, est.va, self._law)
-        return ControlOutput(torque_cmd=torque, s=s, phi=phi, estimate=est)
+        active = traction_control_active(est.va, self._law)
+        torque = bound_torque(torque, est.va, self._law, active)
+        return ControlOutput(torque_cmd=torque, s=s, phi=phi, estimate=est, active=bool(active))

@@ -115,8 +115,6 @@ def run_closed_loop(
     trajectory = Trajectory(units, capacity=ticks + 1)
     result = RunResult(scenario, engine, trajectory, controller.slip_target)
     radius = scenario.vehicle.r
-    release_speed = scenario.controller.brake_release_speed
-    controller_on = scenario.controller.enabled
     braking = scenario.braking
 
     try:
@@ -133,7 +131,7 @@ def run_closed_loop(
                 est.va, est.vt, est.slip, out.s, out.phi,
                 out.torque_cmd, torque, state.traction, est.traction, state.resistance,
                 state.accel, est.accel, state.distance,
-                float(controller_on and not (braking and est.va < release_speed)),
+                float(out.active),
                 *map(state.extra.__getitem__, extra_names),
             )
             # The first five columns are finite when the true speeds are.
