@@ -12,14 +12,7 @@ from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .plots import plot_comparison
 from .results import atomic_write_text, json_text, rms_and_max
-from .terrain import (
-    compaction_resistance,
-    internal_resistance,
-    motion_resistance,
-    peak_slip,
-    slip_ratio,
-    tractive_force,
-)
+from .terrain import TerrainModel, peak_slip, slip_ratio, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
 SLIP_COMPARISON_START = 1.0
@@ -58,7 +51,7 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
     # both controllers set the torque: near standstill a braking driver's demand passes
     # through and locks the track, at a time that follows the stopping distance, not the control.
     if reference.scenario.controller.enabled:
-        late &= (a["tc_active"][:n] > 0.5) & (b["tc_active"][:n] > 0.5)
+        late &= reference.controlled[:n] & other.controlled[:n]
     out["slip_mean_abs_diff_after_1s"] = float(np.mean(slip_diff[late])) if late.any() else None
     ma, mb = reference.summary(), other.summary()
     side: dict[str, Any] = {}
@@ -111,7 +104,7 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     dict
         ``operating_slip``, ``operating_speed`` (m/s), ``cg_height`` (m),
         ``traction_relative_change``, ``metric`` (the headline metric), ``applies`` (whether
-        the slip is held, see the code) and ``expected_relative_diff`` of the metric (bullet
+        the slip is held and the engine's traction follows the wheel loads, see the code) and ``expected_relative_diff`` of the metric (bullet
         against analytic; None where it does not apply).
     """
     from .plants.bullet.urdf import VehicleLayout
@@ -121,16 +114,18 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     cols = reference.trajectory.as_dict()
     late = cols["t"] >= SLIP_COMPARISON_START
     if scenario.controller.enabled:
-        late &= cols["tc_active"] > 0.5  # where the slip is held, not the final lock
+        late &= reference.controlled  # where the slip is held, not the final lock
     if not late.any():
         late = np.ones(len(cols["t"]), dtype=bool)
     slip = float(np.mean(cols["slip"][late]))
     speed = float(np.mean(cols["va"][late]))
     cg_height = VehicleLayout(v).centre_of_mass[2]
-    ground = compaction_resistance(v.weight, v, terrain) + internal_resistance(speed, v.mass)
+    # The ground part of the resistance acts at ground level and pitches the hull as the
+    # traction does; the engine applies the same two parts (TerrainModel.resistance_parts).
+    ground, drag = TerrainModel(v, terrain).resistance_parts(speed)
     uniform = tractive_force(slip, v.weight, v, terrain)
     shifted = traction_with_load_transfer(slip, v, terrain, cg_height, ground)
-    net = uniform - motion_resistance(speed, v, terrain)
+    net = uniform - ground - drag
     accel_change = (shifted - uniform) / net
     braking = scenario.braking
     # The estimate holds the slip fixed: true where the controller holds it on its target,
@@ -139,6 +134,8 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     peak = peak_slip(v, terrain)
     held = (scenario.controller.enabled
             and abs(slip - reference.slip_target) <= 0.02) or abs(slip) > peak
+    # With uniform contact pressure the engine's traction does not see the wheel loads at all.
+    held = held and scenario.bullet.contact_pressure == "wheel_loads"
     return {
         "operating_slip": slip,
         "operating_speed": speed,
