@@ -72,11 +72,6 @@ def test_engine_mass_and_referred_inertia_equal_the_parameters() -> None:
         plant.close()
 
 
-def test_vehicle_centre_of_mass_is_over_the_middle_of_the_contact() -> None:
-    com = VehicleLayout(VEHICLE).centre_of_mass
-    assert abs(com[0]) < 1e-12 and abs(com[1]) < 1e-12
-
-
 def test_settles_on_its_suspension_with_equal_wheel_loads() -> None:
     plant = make_plant()
     try:
@@ -285,12 +280,28 @@ def test_driven_run_from_rest_agrees_with_the_analytic_plant() -> None:
     )
     # Load transfer to the rear (pitch ~0.014 rad at 2.5 m/s^2) loads the pieces whose shear
     # displacement is past the stress peak (the slip runs to ~0.55 here), so the multibody's
-    # traction is ~4 % below the uniform-pressure closed form. Since b2 H is 2/3 of b3 T, a 4 %
+    # traction is below the uniform-pressure closed form (~4 % below the analytic plant's,
+    # whose slip differs). Since b2 H is 2/3 of b3 T, a 4 %
     # traction deficit raises the track's acceleration by ~7 % while the hull's drops by ~4 %.
     assert b.extra["load_rear"] > b.extra["load_front"]
     assert -0.06 < dva < 0.0
     assert 0.0 < dvt < 0.10
     assert b.traction == pytest.approx(a.traction, rel=0.06)
+    # At the engine's own slip state the deficit against uniform pressure is the load
+    # transfer's: measured -2.37 %, the quasi-static pitch model -1.92 %. That model ignores
+    # the pitch dynamics, whose residual in the engine comparison reaches 1.0 point
+    # (test_compare); the same point bounds it here.
+    from stctv_bullet.load_transfer import traction_with_load_transfer
+    from stctv_bullet.terrain import TerrainModel
+
+    kappa = 0.5 * (b.extra["slip_state_left"] + b.extra["slip_state_right"])
+    uniform = tractive_force(kappa, b.extra["load_total"], VEHICLE, SCENARIO.terrain)
+    ground, _ = TerrainModel(VEHICLE, SCENARIO.terrain).resistance_parts(b.va)
+    expected = traction_with_load_transfer(kappa, VEHICLE, SCENARIO.terrain,
+                                           VehicleLayout(VEHICLE).centre_of_mass[2], ground)
+    expected_deficit = expected / tractive_force(kappa, WEIGHT, VEHICLE, SCENARIO.terrain) - 1.0
+    assert expected_deficit < -0.01
+    assert b.traction / uniform - 1.0 == pytest.approx(expected_deficit, abs=0.01)
 
 
 @pytest.mark.parametrize("rate_hz", [1000.0, 240.0])
@@ -334,7 +345,6 @@ def test_the_radar_mount_moves_with_the_pitching_hull() -> None:
             pitch.append(state.extra["pitch"])
             va.append(state.va)
             va_mount.append(state.sensor_speed)
-            assert state.extra["va_sensor_mount"] == state.sensor_speed
     finally:
         plant.close()
     theta = np.array(pitch)

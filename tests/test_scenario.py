@@ -639,4 +639,5 @@ def test_random_mutations_never_crash(name, n_mutations, data):
     assert result.status in ("completed", "stopped", "diverged"), result.status
     assert len(result.trajectory) >= 1
     if result.status != "diverged":
-        assert np.all(np.isfinite(result.trajectory.data[:, :5]))
+        # the loop guards the true speeds; the estimates, commands and forces must follow
+        assert np.all(np.isfinite(result.trajectory.data))

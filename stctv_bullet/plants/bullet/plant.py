@@ -186,7 +186,6 @@ class BulletPlant:
         joints: dict[str, int] = {}
         for j in range(pb.getNumJoints(body, physicsClientId=c)):
             joints[pb.getJointInfo(body, j, physicsClientId=c)[1].decode()] = j
-        self._joint_index = joints
         pb.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
         for j in joints.values():
             pb.changeDynamics(
@@ -232,8 +231,6 @@ class BulletPlant:
         # The gears as positions in that read-out: (sprocket slot, geared joint slot, r_j / r_s).
         slot = {j: k for k, j in enumerate(self._state_joints)}
         self._gear_slots = [(slot[s], slot[j], ratio) for s, j, ratio in self._gears]
-        # The link that carries each road wheel's contact, left front to back then right.
-        self._wheel_links = list(self._wheels)
         slot_of_link = [-1] * (max(joints.values()) + 1)
         for i, arm in enumerate(self._arms):
             slot_of_link[arm] = i  # the arm carries its road wheel's contact sphere
@@ -486,7 +483,7 @@ class BulletPlant:
         m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
         p0, p1, p2 = pos
         for slot, (link, force, point, pivot) in enumerate(
-            zip(self._wheel_links, forces, self._contact, self._pivots)
+            zip(self._wheels, forces, self._contact, self._pivots)  # the shear acts on the wheel
         ):
             if force == 0.0:
                 arm_torques[slot] = 0.0
@@ -563,7 +560,7 @@ class BulletPlant:
         pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
         lin, ang = pb.getBaseVelocity(body, physicsClientId=c)
         m = pb.getMatrixFromQuaternion(orn)
-        self._pos, self._orn, self._lin, self._ang, self._rot = pos, orn, lin, ang, m
+        self._pos, self._lin, self._ang, self._rot = pos, lin, ang, m
         # Heading: the hull's x axis projected on the ground.
         hx, hy = m[0], m[3]
         norm = math.hypot(hx, hy)
