@@ -109,6 +109,10 @@ class VehicleParams:
         return self.mass * GRAVITY
 
 
+def _tan_of_degrees(angle: float) -> float:
+    return math.tan(math.radians(angle))
+
+
 @dataclass(frozen=True)
 class TerrainParams:
     """Snow for Wong's shear law and Bekker's pressure-sinkage law (PHYSICS sections 3 and 5)."""
@@ -139,13 +143,9 @@ class TerrainParams:
         same ``math`` functions then run per element, so each run gets the very value it gets
         alone (numpy's vectorised ``tan`` may differ in the last bit).
         """
-        phi_deg = self.phi_deg
-        if hasattr(phi_deg, "shape"):
-            import numpy as np
+        from .terrain import per_element  # (terrain imports this module)
 
-            values = [math.tan(math.radians(p)) for p in np.ravel(phi_deg).tolist()]
-            return np.array(values, dtype=float).reshape(np.shape(phi_deg))
-        return math.tan(math.radians(phi_deg))
+        return per_element(_tan_of_degrees, self.phi_deg)
 
 
 #: Named terrain presets. ``snow_literature`` keeps the snow of ``frozen_snow`` but with the

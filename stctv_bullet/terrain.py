@@ -296,14 +296,21 @@ def _aerodynamic(va: Number, abs_va: Number, drag_coefficient: Number) -> Number
     return drag_coefficient * va * abs_va
 
 
-def _resistance(va: Number, abs_va: Number, at_rest: Number, per_speed: Number,
-                drag_coefficient: Number, xp: Any) -> Number:
-    # R = (Rc + Rr(va)) tanh(va / 0.1) + Rd(va), with Rc + Rr = at_rest + per_speed |va|.
+def _ground_resistance(va: Number, abs_va: Number, at_rest: Number, per_speed: Number,
+                       xp: Any) -> Number:
+    # (Rc + Rr(va)) tanh(va / 0.1), with Rc + Rr = at_rest + per_speed |va|.
     rolling = _rolling(abs_va, at_rest, per_speed)
     fade = _rest_fade(va, xp)
     if type(fade) is not float or fade != 1.0:  # x * 1.0 is x: skip it where it is all 1
         rolling = rolling * fade
-    return rolling + _aerodynamic(va, abs_va, drag_coefficient)
+    return rolling
+
+
+def _resistance(va: Number, abs_va: Number, at_rest: Number, per_speed: Number,
+                drag_coefficient: Number, xp: Any) -> Number:
+    # R = (Rc + Rr(va)) tanh(va / 0.1) + Rd(va)
+    return (_ground_resistance(va, abs_va, at_rest, per_speed, xp)
+            + _aerodynamic(va, abs_va, drag_coefficient))
 
 
 def _resistance_terms(weight: Any, vehicle: VehicleParams,
@@ -666,7 +673,7 @@ class TerrainModel:
         at_rest, per_speed, drag = self._resistance_terms
         xp = self.xp
         abs_va = xp.abs(va)
-        return (_rolling(abs_va, at_rest, per_speed) * _rest_fade(va, xp),
+        return (_ground_resistance(va, abs_va, at_rest, per_speed, xp),
                 _aerodynamic(va, abs_va, drag))
 
     def rest_fade(self, v: Number) -> Number:

@@ -23,11 +23,9 @@ from __future__ import annotations
 
 import math
 
-from ...params import GRAVITY, Scenario
-from ...terrain import slip_denominator, tractive_force
-
-#: Slip (-) at which the slope of the traction curve at the origin is sampled.
-SLOPE_PROBE_SLIP = 1.0e-6
+from ...params import Scenario
+from ...terrain import slip_denominator
+from ..analytic import PlantModel
 
 
 def relaxed_slip_step(kappa: float, va: float, vt: float, dt: float, sigma: float) -> float:
@@ -65,14 +63,14 @@ def critical_slip_damping_time(scenario: Scenario) -> float:
     """Time constant ``tau_d = 2 / omega`` (s) that critically damps the track mode at rest.
 
     ``omega^2 = C / (sigma m)``: C is one side's traction slope dH/dkappa at zero slip under
-    half the weight (from ``terrain.tractive_force``), m the reduced mass of one side's track
+    half the weight (``PlantModel.slip_stiffness``), m the reduced mass of one side's track
     (Jw / r^2) against half the vehicle (M / 2). Zero when ``sigma`` is zero.
     """
     v = scenario.vehicle
     sigma = scenario.bullet.relaxation_length
     if sigma <= 0.0:
         return 0.0
-    slope = 0.5 * tractive_force(SLOPE_PROBE_SLIP, v.mass * GRAVITY, v, scenario.terrain) / SLOPE_PROBE_SLIP
+    slope = 0.5 * PlantModel(v, scenario.terrain).slip_stiffness  # one side's share
     track_mass = v.jw / v.r**2
     half_vehicle = 0.5 * v.mass
     reduced_mass = track_mass * half_vehicle / (track_mass + half_vehicle)
