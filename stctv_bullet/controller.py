@@ -105,11 +105,11 @@ class ControlLaw:
         braking = driver_torque < 0.0
         self.driver = driver_torque
         self.enabled = params.enabled
-        b3 = vehicle.r / vehicle.jw
-        self.b2 = vehicle.r * vehicle.r / (2.0 * vehicle.jw)
+        b3 = vehicle.b3
+        self.b2 = vehicle.b2
         self.inv_b3 = 1.0 / b3
         # g2 = Tw r / Jw = b3 Tw0 tanh(vt / 0.1)
-        self.friction_rate = b3 * vehicle.tw0
+        self.friction_rate = vehicle.friction_rate
         # Eq. 4 and 5 share one form, T = (c_a x1dot + g2 + b2 H) / b3 - c_s kbar sat(S/Phi):
         # drive c_a = 1/(1 - i_d), c_s = 1/((1 - i_d) b3); brake c_a = 1 + i_d, c_s = 1/b3.
         self.accel_gain = _plain(xp.where(braking, 1.0 + i_d, 1.0 / (1.0 - i_d)))

@@ -108,6 +108,21 @@ class VehicleParams:
         """Vehicle weight W = M g (N)."""
         return self.mass * GRAVITY
 
+    @property
+    def b2(self) -> float:
+        """``r^2 / (2 Jw)`` (1/kg): the track acceleration per newton of total traction (eq. 3)."""
+        return self.r * self.r / (2.0 * self.jw)
+
+    @property
+    def b3(self) -> float:
+        """``r / Jw`` (1/(kg m)): the track acceleration per newton metre of sprocket torque."""
+        return self.r / self.jw
+
+    @property
+    def friction_rate(self) -> float:
+        """``Tw0 r / Jw`` (m/s^2): the track deceleration of the sprocket friction at speed."""
+        return self.b3 * self.tw0
+
 
 def _tan_of_degrees(angle: float) -> float:
     return math.tan(math.radians(angle))

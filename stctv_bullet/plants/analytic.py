@@ -63,10 +63,10 @@ class PlantModel:
         self.xp = self.terrain.xp
         self.mass = vehicle.mass
         self.r = vehicle.r
-        self.b2 = vehicle.r * vehicle.r / (2.0 * vehicle.jw)
-        self.b3 = vehicle.r / vehicle.jw
+        self.b2 = vehicle.b2
+        self.b3 = vehicle.b3
         # Tw(vt) r / Jw = b3 Tw0 tanh(vt / 0.1): the tanh factor from the terrain module.
-        self._friction_rate = self.b3 * vehicle.tw0
+        self._friction_rate = vehicle.friction_rate
         #: dH/di at zero slip (N), the traction curve's steepest slope (it is concave beyond).
         probe = SLOPE_PROBE_SLIP if self.xp is not np else np.full(
             np.shape(self.terrain.weight) or (1,), SLOPE_PROBE_SLIP)
