@@ -159,6 +159,10 @@ def _at_least(bound: float) -> _Rule:
     return _Rule(lambda v: v >= bound, f">= {bound:g}")
 
 
+def _above_and_at_most(low: float, high: float) -> _Rule:
+    return _Rule(lambda v: low < v <= high, f"> {low:g} and <= {high:g}")
+
+
 def _one_of(choices: Collection[str]) -> _Rule:
     # ``choices`` is kept by reference, so a preset added to a preset dict is accepted too.
     return _Rule(lambda v: v in choices, choices=choices)
@@ -173,6 +177,12 @@ def _slip_target_ok(value: float | str) -> bool:
 _POSITIVE = _greater(0)
 _NON_NEGATIVE = _at_least(0)
 _AT_LEAST_ONE = _at_least(1)
+
+#: Longest encoder measuring window accepted (s). An encoder's speed window lasts milliseconds
+#: to a tenth of a second; the encoder keeps one count per control period over its longest
+#: window, so a window of, say, 1e6 s would take gigabytes before the run starts.
+ENCODER_WINDOW_MAX = 10.0
+_ENCODER_WINDOW = _above_and_at_most(0, ENCODER_WINDOW_MAX)
 
 #: The allowed range of each key that has one, as "table.key" -> rule. A key without a rule
 #: only has to be of its field's type (and finite, for numbers). Rules that relate two keys are
@@ -235,8 +245,8 @@ _RULES: dict[str, _Rule] = {
     "sensors.seed": _NON_NEGATIVE,
     "sensors.encoder_counts": _AT_LEAST_ONE,
     "sensors.encoder_min_counts": _AT_LEAST_ONE,
-    "sensors.encoder_min_window": _POSITIVE,
-    "sensors.encoder_max_window": _POSITIVE,
+    "sensors.encoder_min_window": _ENCODER_WINDOW,
+    "sensors.encoder_max_window": _ENCODER_WINDOW,
     "sensors.radar_noise": _NON_NEGATIVE,
     "sensors.radar_min_speed": _NON_NEGATIVE,
     "sensors.accel_noise": _NON_NEGATIVE,

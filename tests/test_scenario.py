@@ -641,3 +641,11 @@ def test_random_mutations_never_crash(name, n_mutations, data):
     if result.status != "diverged":
         # the loop guards the true speeds; the estimates, commands and forces must follow
         assert np.all(np.isfinite(result.trajectory.data))
+
+
+def test_an_encoder_window_too_long_to_hold_is_refused(tmp_path) -> None:
+    """Found by the mutation test: encoder_max_window = 1.2e107 s was accepted, and the
+    encoder's ring of one count per control period could not be allocated."""
+    with pytest.raises(ScenarioError, match=r"sensors\] encoder_max_window.*<= 10"):
+        load_scenario(write(tmp_path, "[sensors]\nencoder_max_window = 1.2e107\n"))
+    assert load_scenario(write(tmp_path, "[sensors]\nencoder_max_window = 10\n"))
