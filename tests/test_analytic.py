@@ -9,11 +9,12 @@ import pytest
 
 from conftest import analytic_run, shipped
 from stctv_bullet.loop import run_closed_loop
-from stctv_bullet.params import InitialState
+from stctv_bullet.params import TERRAIN_PRESETS, InitialState, VehicleParams
 from stctv_bullet.plants.analytic import AnalyticPlant
 from stctv_bullet.terrain import peak_slip, sprocket_friction
 
-PEAK = 0.2002  # peak slip of frozen_snow, checked in test_terrain
+#: Peak slip of frozen_snow (0.20 by its calibration, PHYSICS section 5; test_terrain checks it).
+PEAK = peak_slip(VehicleParams(), TERRAIN_PRESETS["frozen_snow"])
 
 
 # PHYSICS section 7 (ideal sensors, RK4 at 1 kHz): final speed or stopping distance and time.
@@ -70,13 +71,16 @@ def test_traction_control_wins_by_the_reference_margins() -> None:
     assert brake_no - brake == pytest.approx(4.0, abs=0.4)
 
 
-@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
-def test_realistic_sensors_still_settle(name: str) -> None:
+# Measured 0.0036 (drive) and 0.019 (brake: the radar's dead band and the filter's lag weigh
+# more at low speed, where a braking run ends).
+@pytest.mark.parametrize("name, bound", [("accel_frozen_snow", 0.008),
+                                         ("brake_frozen_snow", 0.03)])
+def test_realistic_sensors_still_settle(name: str, bound: float) -> None:
     result = analytic_run(name, False)
     cols = result.trajectory.as_dict()
     window = np.array(result.controlled) & (cols["t"] >= 1.5)
     assert window.sum() > 1000
-    assert np.max(np.abs(cols["slip"][window] - result.slip_target)) <= 0.03
+    assert np.max(np.abs(cols["slip"][window] - result.slip_target)) <= bound
 
 
 @pytest.mark.parametrize("name", ["accel_frozen_snow", "accel_frozen_snow_no_tc",
@@ -127,10 +131,12 @@ def energy_balance(cols: dict, vehicle) -> tuple[float, float]:
 @pytest.mark.parametrize("name", ["accel_frozen_snow", "accel_frozen_snow_no_tc",
                                   "brake_frozen_snow", "brake_frozen_snow_no_tc"])
 def test_energy_balance(name: str) -> None:
-    """Work of the torques = change of kinetic energy + losses, within 0.5 %."""
+    """Work of the torques = change of kinetic energy + losses, within 1e-5.
+
+    Measured 1e-8 to 3.6e-7: the trapezoid rule on 1 ms samples against RK4's own steps."""
     work, balance = energy_balance(analytic_run(name, True).trajectory.as_dict(),
                                    shipped(name).vehicle)
-    assert work == pytest.approx(balance, rel=5e-3)
+    assert work == pytest.approx(balance, rel=1e-5)
     assert abs(balance) > 1e4  # the terms are not trivially zero
 
 

@@ -65,6 +65,30 @@ def test_boundary_layer_gives_first_order_decay(name: str, va: float, vt: float)
     assert -rate == pytest.approx(lam, rel=0.005)
 
 
+@pytest.mark.parametrize("name, va, vt", [("accel_frozen_snow", 5.0, 5.0),
+                                          ("brake_frozen_snow", 10.0, 10.0)])
+def test_a_growing_layer_reaches_at_kbar_not_eta(name: str, va: float, vt: float) -> None:
+    """From Phi0 = 0 the layer grows, Phi = (eta/lam)(1 - exp(-lam t)), and outside it the
+    surface moves at kbar = eta - Phi' = eta (1 - exp(-lam t)), not at eta:
+    S = S0 - sgn(S0) eta (t - (1 - exp(-lam t)) / lam) until |S| meets Phi; then -lam S."""
+    eta, lam = 4.0, 8.0  # slow enough that S stays outside the layer for 0.25-0.5 s
+    scenario = unlimited(name, va, vt, eta=eta, lam=lam, phi0=0.0)
+    cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+    t, s, phi = cols["t"], cols["s"], cols["phi"]
+    s0 = s[0]
+    outside = np.abs(s) > phi
+    entered = t[np.argmin(outside[1:]) + 1]  # the first tick inside the layer
+    assert np.all(outside[1:][t[1:] < entered]) and entered > 0.2
+    reaching = t < entered - 0.01
+    closed_form = s0 - np.sign(s0) * eta * (t - (1.0 - np.exp(-lam * t)) / lam)
+    # Measured 0.008 (drive) and 0.010 m/s (brake): the law sees each period's start only.
+    # Switching at eta instead of kbar would be 0.43-0.49 m/s off by the end of the window.
+    assert np.max(np.abs(s - closed_form)[reaching]) < 0.02
+    inside = (t > entered + 0.01) & (t < 0.59)
+    rate = np.polyfit(t[inside], np.log(np.abs(s[inside])), 1)[0]
+    assert -rate == pytest.approx(lam, rel=0.01)  # measured 0.4 %
+
+
 def test_boundary_layer_thickness_follows_its_ode() -> None:
     scenario = shipped("accel_frozen_snow", ideal=True)
     cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()

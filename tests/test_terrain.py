@@ -17,6 +17,7 @@ from stctv_bullet.terrain import (
     piece_tractive_force,
     shear_stress,
     slip_ratio,
+    sprocket_friction,
     tractive_force,
 )
 
@@ -53,8 +54,20 @@ def test_reference_traction_table(slip: float, ratio: float) -> None:
     assert tractive_force(slip, W, VEHICLE, SNOW) / W == pytest.approx(ratio, abs=5e-4)
 
 
+def bekker_compaction(weight: float, vehicle: VehicleParams = VEHICLE, terrain=SNOW) -> float:
+    """PHYSICS section 3, written out here: ``Rc = 2 b k z^(n+1) / (n+1)`` of both tracks, with
+    ``k = kc/b + kphi``, the sinkage ``z = min((p/k)^(1/n), h)`` and ``p = W / (2 b L)``."""
+    b, n = vehicle.track_width, terrain.n
+    k = terrain.kc / b + terrain.kphi
+    pressure = weight / (2.0 * b * vehicle.track_length)
+    sinkage = min((pressure / k) ** (1.0 / n), terrain.depth)
+    return 2.0 * b * k * sinkage ** (n + 1.0) / (n + 1.0)
+
+
 def test_reference_resistances() -> None:
     assert compaction_resistance(W, VEHICLE, SNOW) == pytest.approx(439.0, abs=0.5)
+    assert compaction_resistance(W, VEHICLE, SNOW) == pytest.approx(bekker_compaction(W),
+                                                                     rel=1e-12)
     assert internal_resistance(0.0, VEHICLE.mass) == pytest.approx(2517.0, abs=0.5)
 
 
@@ -154,11 +167,20 @@ def test_resistance_vanishes_at_rest_and_opposes_motion() -> None:
     assert motion_resistance(0.0, VEHICLE, SNOW) == 0.0
     assert motion_resistance(5.0, VEHICLE, SNOW) > 0.0
     assert motion_resistance(-5.0, VEHICLE, SNOW) == -motion_resistance(5.0, VEHICLE, SNOW)
-    # at speed: Rc + Rr(V) + Rd(V)
-    v = 10.0
-    expected = (439.0 + 11.34 * (222 + 3 * 36.0)) * math.tanh(100.0) \
-        + 0.5 * 1.225 * 0.9 * 5.6 * v * v
-    assert motion_resistance(v, VEHICLE, SNOW) == pytest.approx(expected, rel=2e-3)
+    # At speed, Rc + Rr(V) + Rd(V); near rest the ground's part fades as tanh(va / 0.1 m/s)
+    # (PHYSICS section 2) and air drag needs no fading. Wong's Rr = m_t (222 + 3 V[km/h]).
+    for v in (10.0, 0.05, 0.01):
+        rolling = bekker_compaction(W) + 11.34 * (222.0 + 3.0 * 3.6 * v)
+        expected = rolling * math.tanh(v / 0.1) + 0.5 * 1.225 * 0.9 * 5.6 * v * v
+        assert motion_resistance(v, VEHICLE, SNOW) == pytest.approx(expected, rel=1e-12)
+
+
+def test_sprocket_friction_fades_at_rest() -> None:
+    """``Tw(vt) = Tw0 tanh(vt / 0.1 m/s)`` per side (PHYSICS section 2), odd in vt."""
+    for vt in (5.0, 0.05, 0.01, -0.05):
+        assert sprocket_friction(vt, VEHICLE) == pytest.approx(100.0 * math.tanh(vt / 0.1),
+                                                               rel=1e-12)
+    assert sprocket_friction(0.0, VEHICLE) == 0.0
 
 
 @pytest.mark.parametrize("slip", [0.0, 1e-7, 0.0176, 0.2, -0.5, 1.0])
