@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
+from hypothesis import settings
+
 from stctv_bullet.loop import RunResult, run_closed_loop
 from stctv_bullet.params import Scenario
 from stctv_bullet.plants.analytic import AnalyticPlant
+
+# Property-based tests draw the same cases on every run ("default"), so that CI cannot fail
+# by the luck of a draw and a failure reproduces; HYPOTHESIS_PROFILE=fuzz explores new cases
+# (with --hypothesis-seed=N for each new set), twenty times as many.
+settings.register_profile("default", max_examples=300, derandomize=True)
+settings.register_profile("fuzz", max_examples=6000, derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ("accel_frozen_snow", "accel_frozen_snow_no_tc", "brake_frozen_snow",

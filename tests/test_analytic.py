@@ -45,6 +45,15 @@ def test_slip_settles_on_target(name: str) -> None:
     assert np.max(np.abs(cols["slip"][late] - result.slip_target)) < 0.005
 
 
+def test_steady_state_at_the_peak() -> None:
+    """PHYSICS section 7: on the peak, T ~ 5 550 N m per sprocket and va' ~ 2.8 m/s^2 (half a
+    unit of the digits given; measured 5 536 N m and 2.807 m/s^2 over 1-2 s, at 3-5 m/s)."""
+    cols = analytic_run("accel_frozen_snow", True).trajectory.as_dict()
+    window = (cols["t"] >= 1.0) & (cols["t"] <= 2.0)
+    assert np.mean(cols["torque"][window]) == pytest.approx(5_550.0, abs=25.0)
+    assert np.mean(cols["accel"][window]) == pytest.approx(2.8, abs=0.05)
+
+
 def test_uncontrolled_drive_spins_into_the_unstable_region() -> None:
     cols = analytic_run("accel_frozen_snow_no_tc", True).trajectory.as_dict()
     after = cols["t"] >= 1.0

@@ -51,6 +51,10 @@ def test_committed_urdf_is_regenerated_from_the_parameters() -> None:
 
 
 def test_engine_mass_and_referred_inertia_equal_the_parameters() -> None:
+    """What Bullet loaded holds the parameters' totals. The URDF's split makes them so by
+    construction (the hull and the sprocket take what the other links leave); this checks
+    that nothing is lost on the way into the engine (parsing, clamping of small inertias).
+    The physical check is the spin in the air below."""
     plant = make_plant()
     try:
         c, body = plant._client, plant._body
@@ -77,12 +81,14 @@ def test_settles_on_its_suspension_with_equal_wheel_loads() -> None:
     plant = make_plant()
     try:
         loads = plant.wheel_loads()
-        assert sum(loads) == pytest.approx(WEIGHT, rel=0.01)
-        assert max(loads) - min(loads) < 1e-3 * WEIGHT / 10
+        # The issue asks for M g within 1 %; measured 2.5e-6, and a spread of 1.3e-5 of a
+        # wheel's share (the bounds are about ten times what was measured).
+        assert sum(loads) == pytest.approx(WEIGHT, rel=1e-4)
+        assert max(loads) - min(loads) < 1e-4 * WEIGHT / 10
         # Settled: a second at rest changes nothing measurable.
         state = plant.advance(0.0, 0.0, 1000)
         assert abs(state.va) < 1e-4 and abs(state.extra["pitch"]) < 1e-4
-        assert sum(plant.wheel_loads()) == pytest.approx(WEIGHT, rel=1e-3)
+        assert sum(plant.wheel_loads()) == pytest.approx(WEIGHT, rel=1e-5)  # measured 1.4e-7
     finally:
         plant.close()
 
@@ -99,7 +105,7 @@ def test_spinning_one_side_in_the_air_gives_jw() -> None:
         omega_rate = (end.vt_left - start.vt_left) / VEHICLE.r / (steps * SCENARIO.run.dt)
         jw = torque / omega_rate
         print(f"Jw from a spin in the air: {jw:.3f} kg m^2 (parameter {VEHICLE.jw})")
-        assert jw == pytest.approx(VEHICLE.jw, rel=0.01)
+        assert jw == pytest.approx(VEHICLE.jw, rel=1e-4)  # the issue: 1 %; measured 1.3e-5
         assert abs(end.vt_right) < 1e-6  # the other side is not coupled
     finally:
         plant.close()
@@ -122,17 +128,19 @@ def test_traction_at_forced_slip_matches_the_closed_form(heading_deg: float) -> 
                 f"heading {heading_deg:4.1f} deg, slip {target_slip}: H = {state.traction:.1f} N, "
                 f"closed form {expected:.1f} N ({state.traction / expected - 1:+.2e})"
             )
-            assert max(loads) - min(loads) < 0.01 * WEIGHT / 10  # equal wheel loads
-            assert state.traction == pytest.approx(expected, rel=0.01)
+            # Equal wheel loads (measured spread 1.4e-4 of a wheel's share); H within 2e-4
+            # (the issue: 1 %; measured 7e-6 to 3.7e-5, the shear's build-up not quite done).
+            assert max(loads) - min(loads) < 1e-3 * WEIGHT / 10
+            assert state.traction == pytest.approx(expected, rel=2e-4)
             # The reaction reaches the sprockets through the wheels and gears, and Bullet adds
             # no longitudinal friction of its own: the holding motors carry exactly r H / 2.
             for motor in plant.sprocket_motor_torques():
-                assert motor == pytest.approx(VEHICLE.r * expected / 2.0, rel=0.01)
+                assert motor == pytest.approx(VEHICLE.r * expected / 2.0, rel=2e-4)  # 2.6e-5
             # Along the heading, no sideways drift or grip.
             lin = pb.getBaseVelocity(plant._body, physicsClientId=plant._client)[0]
             heading = math.radians(heading_deg)
             sideways = -math.sin(heading) * lin[0] + math.cos(heading) * lin[1]
-            assert abs(sideways) < 1e-3
+            assert abs(sideways) < 1e-6  # m/s; measured 4e-9
             assert abs(plant.lateral_contact_force()) < 1e-3 * expected
             assert abs(state.extra["yaw"] - heading) < 1e-4
         finally:
@@ -324,13 +332,14 @@ def test_driven_run_from_rest_agrees_with_the_analytic_plant() -> None:
     )
     # Load transfer to the rear (pitch ~0.014 rad at 2.5 m/s^2) loads the pieces whose shear
     # displacement is past the stress peak (the slip runs to ~0.55 here), so the multibody's
-    # traction is below the uniform-pressure closed form (~4 % below the analytic plant's,
-    # whose slip differs). Since b2 H is 2/3 of b3 T, a 4 %
-    # traction deficit raises the track's acceleration by ~7 % while the hull's drops by ~4 %.
+    # traction is below the uniform-pressure closed form: after 2 s 2.5 % below the analytic
+    # plant's (whose slip differs). Since b2 H is 2/3 of b3 T, a traction deficit speeds the
+    # track up more than it slows the hull: measured va -0.59 %, vt +1.26 % after 2 s. The
+    # bounds keep the signs and allow about two and a half times the measured sizes.
     assert b.extra["load_rear"] > b.extra["load_front"]
-    assert -0.06 < dva < 0.0
-    assert 0.0 < dvt < 0.10
-    assert b.traction == pytest.approx(a.traction, rel=0.06)
+    assert -0.015 < dva < 0.0
+    assert 0.0 < dvt < 0.03
+    assert -0.06 < b.traction / a.traction - 1.0 < 0.0
     # At the engine's own slip state the deficit against uniform pressure is the load
     # transfer's: measured -2.37 %, the quasi-static pitch model -1.92 %. That model ignores
     # the pitch dynamics, whose residual in the engine comparison reaches 1.0 point
@@ -414,12 +423,12 @@ def test_track_balance_of_eq3_with_the_hulls_pitch(name: str) -> None:
             worst_without_pitch = max(worst_without_pitch, abs(residual) / scale)
             worst = max(worst, abs(residual - coupling * pitch_rate_change) / scale)
         assert windows >= 30
-        assert worst < 2e-3
+        assert worst < 1.5e-3  # measured 5.6e-4
         assert worst_without_pitch > 5e-3
 
 
 #: Largest share of a run's kinetic-energy change the energy balance may leave unaccounted for.
-ENERGY_BOUND = 1e-4
+ENERGY_BOUND = 1e-5  # measured 3.4e-7 to 8.9e-7 over 1.5 s; Bullet's default damping: 2 %
 
 
 class EnergyMeter:
@@ -574,7 +583,7 @@ def test_energy_balance_of_the_multibody(name: str, monkeypatch: pytest.MonkeyPa
 
     Measured over 1.5 s: residuals of 0.13-0.30 J on energy changes of 1.5e5-8.9e5 J, under
     1e-6 of them (the locked brake, not run here: 1.7 J, 1.8e-6). The bound, ENERGY_BOUND of
-    the change, is far above that and below what the silent defects of a PyBullet vehicle
+    the change, is about ten times that and far below what the silent defects of a PyBullet vehicle
     cost (ENGINE_NOTES: default link damping, polygon cylinders' rolling resistance, clamped
     joint speeds): the next test sees 2 % from the hull's default damping in 0.5 s, and 1 % of
     that damping (0.0004) showed as 1.3e-3 over these 1.5 s.
@@ -596,7 +605,7 @@ def test_energy_balance_sees_a_silent_damping(monkeypatch: pytest.MonkeyPatch) -
     which the plant switches off, leaves 2.0 % of the energy change unaccounted for in 0.5 s."""
     meter = metered_run("accel_frozen_snow", monkeypatch, 0.5, hull_damping=0.04)
     change = meter.kinetic_end - meter.kinetic_start
-    assert meter.residual < -10 * ENERGY_BOUND * change  # damping takes energy: -2.0 %
+    assert meter.residual < -0.01 * change  # damping takes energy: measured -2.0 %
 
 
 @pytest.mark.parametrize("rate_hz", [1000.0, 240.0])

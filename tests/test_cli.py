@@ -21,8 +21,9 @@ REQUIRED_COLUMNS = ["t", "va", "vt", "omega", "slip", "va_meas", "vt_meas", "sli
                     "phi", "torque_cmd", "torque", "traction", "traction_est", "resistance"]
 
 
-def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONHASHSEED="0")
+def run_cli(*args: str, cwd: Path | None = None,
+            hash_seed: str = "0") -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONHASHSEED=hash_seed)
     return subprocess.run([sys.executable, "-m", "stctv_bullet", *args], capture_output=True,
                           text=True, cwd=cwd, env=env, timeout=300)
 
@@ -109,13 +110,15 @@ def test_unwritable_output_folder_fails_before_running(tmp_path: Path, capsys) -
 
 @pytest.mark.parametrize("engine", ["analytic", pytest.param("bullet", marks=pytest.mark.bullet)])
 def test_same_input_same_bytes_in_separate_processes(tmp_path: Path, engine: str) -> None:
+    """Two processes with different string-hash seeds: nothing written may depend on the order
+    of a set or on an address."""
     scenario = str(ROOT / "scenarios" / "accel_frozen_snow.toml")
     outputs = []
     for k in range(2):
         cwd = tmp_path / f"cwd{k}"
         cwd.mkdir()
         proc = run_cli("run", scenario, "--engine", engine, "--out", "res",
-                       "--set", "scenario.duration=1.0", cwd=cwd)
+                       "--set", "scenario.duration=1.0", cwd=cwd, hash_seed=str(k + 1))
         assert proc.returncode == 0, proc.stderr
         outputs.append({name: (cwd / "res" / name).read_bytes()
                         for name in ("trajectory.csv", "summary.json", "plot.png")})

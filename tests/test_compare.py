@@ -41,11 +41,13 @@ def headline(name: str) -> str:
 def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
     """With the paper's uniform pressure the multibody reproduces the two-state model.
 
-    Measured: speeds and stopping distances within 0.6 %, slip within 0.01 (mean after 1 s).
+    Measured: speeds and stopping distances within 0.55 %, slip within 0.0092 (mean after
+    1 s). The engine issue asks for 3 % and 0.02; the bounds here are tighter, to see a
+    regression long before it would break the issue's.
     """
     m = pair(name, ideal, "uniform")
-    assert m["slip_mean_abs_diff_after_1s"] <= 0.02
-    assert abs(m["metrics"][headline(name)]["relative_diff"]) <= 0.03
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.012
+    assert abs(m["metrics"][headline(name)]["relative_diff"]) <= 0.01
 
 
 @pytest.mark.parametrize("ideal", [True, False], ids=["ideal", "realistic"])

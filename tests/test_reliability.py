@@ -42,6 +42,7 @@ def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: i
     deadline = time.monotonic() + 60
     while not out.exists() and time.monotonic() < deadline:
         time.sleep(0.05)
+    assert out.exists(), "the run did not start within 60 s"
     time.sleep(1.5)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)

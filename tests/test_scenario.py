@@ -644,7 +644,8 @@ def all_fields_typed_and_finite(obj) -> None:
             assert value == "peak" or (type(value) is float and -1 < value < 1), (f.name, value)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Cases per run: the profile of conftest.py (300 the same each run, or 6 000 new ones).
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(SHIPPED), n_mutations=st.integers(1, 4), data=st.data())
 def test_random_mutations_never_crash(name, n_mutations, data):
     scenario_dict = copy.deepcopy(SHIPPED_DATA[name])

@@ -118,7 +118,7 @@ def test_model_estimator_uses_the_terrain_law() -> None:
         StateEstimator("kalman", SensorParams(), v, snow, PERIOD, 0.0)
     acc = StateEstimator("acceleration", SensorParams(ideal=True), v, snow, PERIOD, 10.0).update(m)
     assert acc.traction == pytest.approx(v.mass * 99.0 + motion_resistance(10.0, v, snow))
-    assert replace(e).va == 10.0
+    assert e.va == 10.0  # ideal sensors: the radar passes through the filter
 
 
 def test_ground_speed_filter_learns_the_accelerometer_offset() -> None:
