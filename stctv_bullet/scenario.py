@@ -66,8 +66,12 @@ __all__ = [
     "scenario_from_dict",
 ]
 
-#: The scenarios shipped with the repository.
-SCENARIO_DIR: Path = Path(__file__).resolve().parents[1] / "scenarios"
+#: The scenarios shipped with the simulator: ``scenarios/`` at the top of a checkout (an
+#: editable install reads them there), copied into the package by a non-editable install
+#: (pyproject.toml maps the folder to ``stctv_bullet/scenarios``).
+_PACKAGED_SCENARIOS = Path(__file__).resolve().parent / "scenarios"
+SCENARIO_DIR: Path = (_PACKAGED_SCENARIOS if _PACKAGED_SCENARIOS.is_dir()
+                      else Path(__file__).resolve().parents[1] / "scenarios")
 
 #: Largest physics step (s): coarser steps integrate the stiff track-slip dynamics poorly.
 MAX_DT = 0.01
