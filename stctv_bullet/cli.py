@@ -50,7 +50,9 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 def _split_assignment(text: str, expected: str, need_value: bool = False) -> tuple[str, str]:
     """A ``--set`` argument as (key, value text), both stripped; ``expected`` ends the error."""
     key, sep, value = text.partition("=")
-    if not sep or "." not in key or (need_value and not value.strip()):
+    table, _, name = key.strip().partition(".")
+    if (not sep or not table or not name or "." in name
+            or (need_value and not value.strip())):
         raise CliError(f"--set {text!r}: expected {expected}")
     return key.strip(), value.strip()
 
@@ -104,9 +106,9 @@ def _blame_set(err: Exception, texts: Sequence[str]) -> str:
     """A scenario error's line, naming the ``--set`` argument (one of ``texts``, already
     parsed once) when that is where the bad value came from: the message names the file,
     which does not hold it."""
-    key = getattr(err, "key", None)
+    keys = (getattr(err, "key", None), *getattr(err, "related", ()))
     for text in texts:
-        if _split_assignment(text, "")[0] == key:
+        if _split_assignment(text, "")[0] in keys:
             return f"{err} (from --set {text!r})"  # !r: one line, whatever the text holds
     return str(err)
 
@@ -140,6 +142,8 @@ def _exit_status(result: RunResult) -> int:
               "trajectory so far kept", file=sys.stderr)
         return EXIT_DIVERGED
     if result.status == "interrupted":
+        print(f"error: {result.scenario.name} [{result.engine}] {result.reason}; "
+              "trajectory so far kept", file=sys.stderr)
         return 128 + (result.signal_number or signal.SIGINT)
     return 0
 
@@ -405,9 +409,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     _require_at_least_one("--repeat", args.repeat)
     _require_at_least_one("--batch-sets", args.batch_sets)
     if args.out:
+        from .runner import OutputError, prepare_output_dir
+
         out = _output_file(args.out, "bench.json")
-        if not out.parent.is_dir():
-            raise CliError(f"{out}: its folder does not exist")
+        try:  # before the minute of benchmarking, not after it
+            prepare_output_dir(out.parent, [out.name])
+        except OutputError as err:
+            raise CliError(str(err)) from None
     results = run_benchmark(repeat=args.repeat, batch_sets=args.batch_sets,
                             report=lambda line: print(f"  {line}", file=sys.stderr))
     rows = [("analytic_s", "s", "10 s analytic run, CSV included"),
@@ -440,22 +448,22 @@ def build_parser() -> argparse.ArgumentParser:
                     "the paper's model and a PyBullet multibody.")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def scenario_args(p: argparse.ArgumentParser) -> None:
+    def scenario_args(p: argparse.ArgumentParser, default_folder: str) -> None:
         p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                        help=f"scenario name or .toml path (default {DEFAULT_SCENARIO})")
-        p.add_argument("--out", help="results folder (default results/<scenario>/)")
+        p.add_argument("--out", help=f"results folder (default {default_folder})")
         p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                        help="override a scenario key, e.g. --set controller.eta=8000")
 
     p_run = sub.add_parser("run", help="run a scenario on one engine")
-    scenario_args(p_run)
+    scenario_args(p_run, "results/<scenario>/")
     p_run.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
                        help=f"plant to drive (default {ENGINES[0]})")
     p_run.add_argument("--gui", action="store_true", help="open the PyBullet window")
     p_run.set_defaults(func=cmd_run)
 
     p_cmp = sub.add_parser("compare", help="run a scenario on both engines and compare them")
-    scenario_args(p_cmp)
+    scenario_args(p_cmp, "results/<scenario>_compare/")
     p_cmp.set_defaults(func=cmd_compare)
 
     p_plot = sub.add_parser("plot", help="overlay written runs (slip, speeds, torque) in one "
@@ -491,9 +499,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_bench = sub.add_parser("bench", help="benchmark both engines (not a test)")
     p_bench.add_argument("--out", help="JSON file to write the figures to")
-    p_bench.add_argument("--repeat", type=int, default=5, help="runs per figure (median)")
+    p_bench.add_argument("--repeat", type=int, default=5,
+                         help="runs per figure, of which the median is taken (default 5; the "
+                              "engine figures take max(3, repeat // 2))")
     p_bench.add_argument("--batch-sets", type=int, default=1000,
-                         help="parameter sets of the batch figure")
+                         help="parameter sets of the batch figure (default 1000)")
     p_bench.set_defaults(func=cmd_bench)
 
     p_list = sub.add_parser("list", help="list scenarios, presets and engines")

@@ -146,7 +146,7 @@ def prepare_output_dir(path: str | Path, files: Sequence[str] = ()) -> Path:
                         if up.exists() and not up.is_dir()), None)
         if blocker is not None:
             raise OutputError(f"{blocker}: is a file, where a folder is needed to write "
-                              f"{folder}")
+                              f"{targets[0] if targets else folder}")
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=folder)

@@ -126,6 +126,9 @@ class ScenarioError(ValueError):
     key : str or None
         Dotted key such as ``"controller.eta"``, the table alone (``"controller"``) for a
         problem of the whole table, or None for a problem of the whole file.
+    related : tuple of str
+        Dotted keys of the same table whose values the problem also depends on (``dt`` for a
+        control rate that is no whole number of physics steps), given as ``related=``.
     """
 
     def __init__(
@@ -134,8 +137,10 @@ class ScenarioError(ValueError):
         problem: str,
         table: str | None = None,
         name: str | None = None,
+        related: tuple[str, ...] = (),
     ) -> None:
         self.path = path
+        self.related = tuple(f"{table}.{other}" for other in related)
         if table is None:
             self.key: str | None = None
             where = ""
@@ -850,6 +855,7 @@ def _check_time_base(run: RunParams, source: str) -> None:
             f"one{_nearby_rates(steps, run.dt)}",
             "scenario",
             "control_rate",
+            related=("dt",),
         )
     physics_steps = run.duration / run.dt
     if physics_steps > MAX_PHYSICS_STEPS:

@@ -197,12 +197,25 @@ def test_sweep_missing_scenario_or_unwritable_output(scenario: str, out: str, wo
     assert not (tmp_path / out).exists()
 
 
-def test_bench_output_folder_missing_fails_before_running(tmp_path: Path, capsys) -> None:
-    out = tmp_path / "missing" / "bench.json"
+def test_bench_output_under_a_file_fails_before_running(tmp_path: Path, capsys) -> None:
+    (tmp_path / "afile.txt").write_text("not a folder")
+    out = tmp_path / "afile.txt" / "bench.json"
     assert main(["bench", "--out", str(out)]) == 2
     captured = capsys.readouterr()
-    assert captured.err.strip() == f"error: {out}: its folder does not exist"
+    assert captured.err.strip() == (f"error: {tmp_path / 'afile.txt'}: is a file, where a folder "
+                                    f"is needed to write {out}")
     assert captured.out == ""
+
+
+def test_bench_makes_its_output_folder_as_the_other_commands_do(tmp_path: Path, monkeypatch,
+                                                                capsys) -> None:
+    from stctv_bullet import bench
+
+    figures = {"analytic_s": 0.5, "batch_workers": 1}  # the benchmark itself takes a minute
+    monkeypatch.setattr(bench, "run_benchmark", lambda **kwargs: figures)
+    out = tmp_path / "new" / "deeper" / "bench.json"
+    assert main(["bench", "--out", str(out)]) == 0
+    assert json.loads(out.read_text()) == figures
 
 
 def test_progress_bar_follows_simulated_time_and_restarts_with_a_new_group(monkeypatch) -> None:
@@ -415,6 +428,24 @@ def test_a_bad_value_given_by_set_is_blamed_on_its_set(capsys) -> None:
     assert main(["run", "accel_frozen_snow", "--engine", "analytic",
                  "--set", "controller.eta=8000", "--set", "controller.lam=-1"]) == 2
     assert capsys.readouterr().err.strip().endswith("(from --set 'controller.lam=-1')")
+
+
+def test_a_value_that_conflicts_with_another_key_is_blamed_on_its_set(capsys) -> None:
+    """A physics step that 1 kHz control cannot divide is refused under control_rate, whose
+    message states dt too: the --set of dt is named."""
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic",
+                 "--set", "scenario.dt=0.003"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert_one_error_line(err, "[scenario] control_rate", "dt = 0.003 s")
+    assert err.endswith("(from --set 'scenario.dt=0.003')")
+
+
+@pytest.mark.parametrize("text", ["controller.lam.x=5", ".lam=5", "controller.=5", "lam=5",
+                                  "controller.lam"])
+def test_a_set_that_is_not_table_key_value_is_named(text: str, capsys) -> None:
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--set", text]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: --set {text!r}: expected table.key=value, e.g. controller.eta=8000")
 
 
 def test_a_sweep_of_a_file_with_a_path_for_a_name_writes_nothing(tmp_path: Path, capsys,

@@ -48,6 +48,8 @@ def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: i
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == status, err
     assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (f"error: accel_frozen_snow [analytic] interrupted by "
+                                            f"signal {int(sig)}; trajectory so far kept")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["status"] == "interrupted"
     lines = (out / "trajectory.csv").read_text().splitlines()

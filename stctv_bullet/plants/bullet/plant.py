@@ -697,7 +697,7 @@ class BulletPlant:
             raise PlantDivergence(t, "non-finite state or contact force in the engine")
         if not self._gear_error <= self._gear_error_limit:  # also NaN
             raise PlantDivergence(
-                t, f"gear-constraint error {self._gear_error:.4f} rad > {self._gear_error_limit} rad"
+                t, f"gear-constraint error {self._gear_error:.3g} rad > {self._gear_error_limit:g} rad"
             )
         m = self._rot
         # |pitch| > TILT_MAX where the hull's x axis rises by more than sin(TILT_MAX); |roll| >
