@@ -160,6 +160,45 @@ def test_straight_run_with_equal_torques_is_symmetric() -> None:
         plant.close()
 
 
+@pytest.mark.parametrize("terrain, target, split", [
+    ("snow_literature", "peak", True),
+    ("snow_literature", 0.012, False),
+    ("frozen_snow", "peak", False),
+])
+def test_one_torque_for_both_sides_lets_the_tracks_split_past_a_steep_peak(
+        terrain: str, target: float | str, split: bool) -> None:
+    """The controller holds the mean slip; the difference between the sides is the terrain's.
+    Beyond the peak a track that slips more pulls less and runs away, so at a target on the
+    peak of the stiff snow the tracks settle on either side of it (measured shear slips 0.009
+    and 0.026 about a peak of 0.018); below the peak, or on the flat peak of frozen snow, they
+    stay together (measured: equal to four digits)."""
+    from stctv_bullet.loop import run_closed_loop
+    from stctv_bullet.params import TERRAIN_PRESETS
+    from stctv_bullet.terrain import peak_slip
+
+    scenario = shipped("accel_frozen_snow", True)
+    scenario = dataclasses.replace(
+        scenario, terrain=TERRAIN_PRESETS[terrain], terrain_preset=terrain,
+        run=dataclasses.replace(scenario.run, duration=3.0),
+        controller=dataclasses.replace(scenario.controller, slip_target=target))
+    plant = BulletPlant(scenario)
+    try:
+        cols = run_closed_loop(scenario, plant, "bullet").trajectory.as_dict()
+    finally:
+        plant.close()
+    late = cols["t"] > 2.0
+    left = float(np.mean(cols["slip_state_left"][late]))
+    right = float(np.mean(cols["slip_state_right"][late]))
+    mean_slip = float(np.mean(cols["slip"][late]))
+    if split:
+        peak = peak_slip(scenario.vehicle, scenario.terrain)
+        assert min(left, right) < peak < max(left, right)
+        assert abs(left - right) > 0.01
+        assert 0.5 * (left + right) == pytest.approx(mean_slip, abs=1e-3)  # the mean is held
+    else:
+        assert abs(left - right) < 1e-3
+
+
 def test_a_brake_never_turns_a_track_backwards() -> None:
     moving = dataclasses.replace(SCENARIO, initial=InitialState(va=5.0, vt=5.0))
     for scenario, name in ((moving, "from 5 m/s"), (SCENARIO, "at rest")):
