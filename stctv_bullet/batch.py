@@ -71,6 +71,7 @@ from .results import (
     COLUMN_UNITS,
     SETTLING_BAND,
     STOP_SPEED,
+    SWEEP_TABLE_MARK,
     atomic_write_text,
     format_number,
     stopping_point,
@@ -1089,7 +1090,7 @@ def sweep_csv_text(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]
     metrics = list(METRIC_UNITS)
     units = ", ".join(f"{m} [{u}]" for m, u in METRIC_UNITS.items() if u)
     out = io.StringIO()
-    out.write(f"# stctv-bullet sweep, {engine} engine; units: {units}\n")
+    out.write(f"{SWEEP_TABLE_MARK}, {engine} engine; units: {units}\n")
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(keys + metrics)
     for settings, summary in rows:

@@ -214,6 +214,18 @@ class WrittenRun:
         return float(target)
 
 
+#: How a sweep's summary table begins (its first comment line: ``batch.sweep_csv_text``).
+SWEEP_TABLE_MARK = "# stctv-bullet sweep"
+
+
+def _first_line(path: Path) -> str:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as handle:
+            return handle.readline()
+    except OSError:
+        return ""
+
+
 def read_run(path: str | Path) -> WrittenRun:
     """A written run's trajectory, and its ``summary.json`` where one lies beside it.
 
@@ -247,6 +259,9 @@ def read_run(path: str | Path) -> WrittenRun:
     except OSError as err:
         raise ValueError(f"{csv_path}: cannot read it ({err.strerror or err})") from None
     except ValueError as err:
+        if _first_line(csv_path).startswith(SWEEP_TABLE_MARK):
+            raise ValueError(f"{csv_path}: a sweep's summary table, not a trajectory (a run's "
+                             "folder or its trajectory.csv is needed)") from None
         # numpy's reason, up to its advice on loadtxt's options
         reason = str(err).splitlines()[0].split(";")[0].rstrip(".")
         raise ValueError(f"{csv_path}: not a trajectory ({reason})") from None

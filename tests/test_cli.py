@@ -580,6 +580,17 @@ def test_plot_bad_input_is_one_line_and_writes_nothing(make, words: list[str], t
     assert not out.parent.exists()
 
 
+def test_plot_of_a_sweep_table_says_what_it_is(tmp_path: Path, capsys) -> None:
+    table = tmp_path / "s.csv"
+    assert main(["sweep", "--set", "controller.lam=4,8", "--set", "scenario.duration=0.2",
+                 "--out", str(table)]) == 0
+    capsys.readouterr()
+    assert main(["plot", str(table), "--out", str(tmp_path / "o.png")]) == 2
+    assert_one_error_line(capsys.readouterr().err, "s.csv", "a sweep's summary table",
+                          "trajectory.csv")
+    assert not (tmp_path / "o.png").exists()
+
+
 @pytest.mark.parametrize("extra, words", [
     (["--out", "{tmp}"], ["is a folder"]),
     (["--out", "{tmp}/figure.pdf"], ["PNG", ".png"]),
