@@ -84,10 +84,11 @@ def engine_figures(scenario: Scenario, repeat: int) -> dict[str, float]:
     costing ~0.2 us a step, 0.05 %); what is not in it is ``engine_python_us``, the build and
     settling of the world included, as in ``engine_rtf``.
     """
-    import pybullet
-
     from .plants.bullet import BulletPlant
+    from .plants.bullet.engine_import import import_pybullet
     from .runner import run_scenario
+
+    pybullet = import_pybullet()
 
     steps = round(scenario.run.duration / scenario.run.dt)
     engine_seconds = [0.0]

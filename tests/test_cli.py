@@ -125,6 +125,19 @@ def test_same_input_same_bytes_in_separate_processes(tmp_path: Path, engine: str
     assert outputs[0] == outputs[1]
 
 
+@pytest.mark.bullet
+def test_an_engine_run_keeps_standard_error_for_its_own_messages(tmp_path: Path) -> None:
+    """pybullet's import-time line ("pybullet build time: ...") is dropped: a clean run
+    writes nothing there, and a run the health check stops writes its one line."""
+    proc = run_cli("run", "--engine", "bullet", "--out", "res", "--set", "scenario.duration=0.05",
+                   cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    proc = run_cli("run", "--engine", "bullet", "--out", "res", "--set", "scenario.duration=0.05",
+                   "--set", "bullet.gear_error_max=1e-12", cwd=tmp_path)
+    assert proc.returncode == 3
+    assert_one_error_line(proc.stderr, "diverged", "gear-constraint error", "> 1e-12 rad")
+
+
 def test_gui_without_a_display_is_a_clear_error(tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.setattr(sys, "platform", "linux")

@@ -33,14 +33,16 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import pybullet as pb
 import pybullet_data
 
 from ...params import GRAVITY, Scenario
 from ...terrain import TerrainModel, TrackShear, slip_ratio
 from ..base import PlantDivergence, PlantState
+from .engine_import import import_pybullet
 from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
 from .urdf import SIDES, VehicleLayout, urdf_text
+
+pb = import_pybullet()
 
 #: Joint speed limit given to Bullet (rad/s): far above a sprocket at 30 m/s (122 rad/s); the
 #: default 100 rad/s would clamp a spinning track (ENGINE_NOTES).
