@@ -106,10 +106,11 @@ def _blame_set(err: Exception, texts: Sequence[str]) -> str:
     """A scenario error's line, naming the ``--set`` argument (one of ``texts``, already
     parsed once) when that is where the bad value came from: the message names the file,
     which does not hold it."""
-    keys = (getattr(err, "key", None), *getattr(err, "related", ()))
-    for text in texts:
-        if _split_assignment(text, "")[0] in keys:
-            return f"{err} (from --set {text!r})"  # !r: one line, whatever the text holds
+    # The key's own --set first; else one of a key the problem also depends on.
+    for key in (getattr(err, "key", None), *getattr(err, "related", ())):
+        for text in texts:
+            if _split_assignment(text, "")[0] == key:
+                return f"{err} (from --set {text!r})"  # !r: one line, whatever it holds
     return str(err)
 
 

@@ -141,12 +141,15 @@ def prepare_output_dir(path: str | Path, files: Sequence[str] = ()) -> Path:
         if target.is_dir():
             raise OutputError(f"{target}: is a folder, where a results file of that name is to "
                               "be written; remove it or write the results elsewhere")
-    for folder in dict.fromkeys([path, *(target.parent for target in targets)]):
+    folders = list(dict.fromkeys([path, *(target.parent for target in targets)]))
+    for folder in folders:  # all checked before any is made: a refusal leaves nothing behind
         blocker = next((up for up in (folder, *folder.parents)
                         if up.exists() and not up.is_dir()), None)
         if blocker is not None:
+            needs = next((target for target in targets if target.parent == folder), folder)
             raise OutputError(f"{blocker}: is a file, where a folder is needed to write "
-                              f"{targets[0] if targets else folder}")
+                              f"{needs}")
+    for folder in folders:
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=folder)

@@ -835,6 +835,7 @@ def _check_time_base(run: RunParams, source: str) -> None:
             "allowed: duration >= dt",
             "scenario",
             "duration",
+            related=("dt",),
         )
     period = 1.0 / run.control_rate  # inf for a subnormal rate; the test below catches it
     if not period <= run.duration:
@@ -844,6 +845,7 @@ def _check_time_base(run: RunParams, source: str) -> None:
             f"duration {run.duration:g} s; allowed: control_rate >= 1/duration",
             "scenario",
             "control_rate",
+            related=("duration",),
         )
     steps = period / run.dt  # inf when dt is subnormal: refused below, not an exception
     whole = round(steps) if math.isfinite(steps) else 0

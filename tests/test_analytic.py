@@ -46,8 +46,9 @@ def test_slip_settles_on_target(name: str) -> None:
 
 
 def test_steady_state_at_the_peak() -> None:
-    """PHYSICS section 7: on the peak, T ~ 5 550 N m per sprocket and va' ~ 2.8 m/s^2 (half a
-    unit of the digits given; measured 5 536 N m and 2.807 m/s^2 over 1-2 s, at 3-5 m/s)."""
+    """PHYSICS section 7: on the peak, T ~ 5 550 N m per sprocket and va' ~ 2.8 m/s^2; "~"
+    taken as 25 N m and half a unit of the 2.8 (measured over 1-2 s, at 3-5 m/s: 5 536 N m,
+    14 below, and 2.807 m/s^2)."""
     cols = analytic_run("accel_frozen_snow", True).trajectory.as_dict()
     window = (cols["t"] >= 1.0) & (cols["t"] <= 2.0)
     assert np.mean(cols["torque"][window]) == pytest.approx(5_550.0, abs=25.0)

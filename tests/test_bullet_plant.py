@@ -82,8 +82,8 @@ def test_settles_on_its_suspension_with_equal_wheel_loads() -> None:
     try:
         loads = plant.wheel_loads()
         # The issue asks for M g within 1 %; measured 2.5e-6, and a spread of 1.3e-5 of a
-        # wheel's share (the bounds are about ten times what was measured).
-        assert sum(loads) == pytest.approx(WEIGHT, rel=1e-4)
+        # wheel's share (the bounds: about ten times what was measured).
+        assert sum(loads) == pytest.approx(WEIGHT, rel=3e-5)
         assert max(loads) - min(loads) < 1e-4 * WEIGHT / 10
         # Settled: a second at rest changes nothing measurable.
         state = plant.advance(0.0, 0.0, 1000)
@@ -194,7 +194,10 @@ def test_one_torque_for_both_sides_lets_the_tracks_split_past_a_steep_peak(
         peak = peak_slip(scenario.vehicle, scenario.terrain)
         assert min(left, right) < peak < max(left, right)
         assert abs(left - right) > 0.01
-        assert 0.5 * (left + right) == pytest.approx(mean_slip, abs=1e-3)  # the mean is held
+        # The controller holds the mean at its target, the peak (measured 0.01754 / 0.01756),
+        # and the two shear slips average to it.
+        assert mean_slip == pytest.approx(peak, abs=1e-3)
+        assert 0.5 * (left + right) == pytest.approx(mean_slip, abs=1e-3)
     else:
         assert abs(left - right) < 1e-3
 

@@ -108,6 +108,18 @@ def test_unwritable_output_folder_fails_before_running(tmp_path: Path, capsys) -
     assert_one_error_line(capsys.readouterr().err, str(blocker), "is a file, where a folder is needed")
 
 
+def test_a_file_in_the_place_of_a_run_folder_of_compare_is_named_with_what_goes_in_it(
+        tmp_path: Path, capsys) -> None:
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "analytic").write_text("not a folder")
+    assert main(["compare", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: {out / 'analytic'}: is a file, where a folder is needed to write "
+        f"{out / 'analytic' / 'trajectory.csv'}")
+    assert sorted(p.name for p in out.iterdir()) == ["analytic"]
+
+
 @pytest.mark.parametrize("engine", ["analytic", pytest.param("bullet", marks=pytest.mark.bullet)])
 def test_same_input_same_bytes_in_separate_processes(tmp_path: Path, engine: str) -> None:
     """Two processes with different string-hash seeds: nothing written may depend on the order
@@ -451,6 +463,10 @@ def test_a_value_that_conflicts_with_another_key_is_blamed_on_its_set(capsys) ->
     err = capsys.readouterr().err.strip()
     assert_one_error_line(err, "[scenario] control_rate", "dt = 0.003 s")
     assert err.endswith("(from --set 'scenario.dt=0.003')")
+    # Where both are given, the key the message is about is named.
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--set", "scenario.dt=0.01",
+                 "--set", "scenario.duration=0.005", "--set", "scenario.control_rate=100"]) == 2
+    assert capsys.readouterr().err.strip().endswith("(from --set 'scenario.duration=0.005')")
 
 
 @pytest.mark.parametrize("text", ["controller.lam.x=5", ".lam=5", "controller.=5", "lam=5",

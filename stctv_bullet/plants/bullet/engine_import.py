@@ -11,7 +11,12 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import threading
 from types import ModuleType
+
+# Descriptor 2 is the process's: two threads redirecting it at once could leave it on
+# /dev/null for good.
+_REDIRECT = threading.Lock()
 
 
 def import_pybullet() -> ModuleType:
@@ -20,18 +25,27 @@ def import_pybullet() -> ModuleType:
     Only that descriptor is redirected, and only while the module loads; where it cannot be
     (no descriptor 2, no ``/dev/null``), the import is a plain one.
     """
-    if "pybullet" in sys.modules:
-        return sys.modules["pybullet"]
-    sys.stderr.flush()
-    try:
-        saved = os.dup(2)
-        devnull = os.open(os.devnull, os.O_WRONLY)
-    except OSError:
-        return importlib.import_module("pybullet")
-    try:
-        os.dup2(devnull, 2)
-        return importlib.import_module("pybullet")
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
+    with _REDIRECT:
+        if "pybullet" in sys.modules:
+            return sys.modules["pybullet"]
+        if sys.stderr is not None:  # None when the process has no descriptor 2
+            try:
+                sys.stderr.flush()  # what Python holds for it goes out before the redirect
+            except (OSError, ValueError):
+                pass
+        try:
+            saved = os.dup(2)
+        except OSError:
+            return importlib.import_module("pybullet")
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+        except OSError:
+            os.close(saved)
+            return importlib.import_module("pybullet")
+        try:
+            os.dup2(devnull, 2)
+            return importlib.import_module("pybullet")
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            os.close(devnull)
