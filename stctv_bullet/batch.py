@@ -488,6 +488,7 @@ class _Group:
         self.steps = run.steps_per_tick
         self.dt = run.dt
         self.period = run.control_period
+        self.tick_time = run.tick_time
         self.ticks = run.ticks
         self.ideal = first.sensors.ideal
         self.vehicle = stack_params([s.vehicle for s in scenarios])
@@ -552,7 +553,7 @@ class _Group:
         forces = plant_forces(va, vt, plant)
         accel = vehicle_acceleration(forces, plant)
 
-        stats = _Statistics(n, self.slip_target, period)
+        stats = _Statistics(n, self.slip_target, self.tick_time)
         store = {name: np.full((ticks + 1, n), np.nan) for name in self.names}
         active = np.ones(n, dtype=bool)
         all_active = True
@@ -560,7 +561,7 @@ class _Group:
         try:
             with np.errstate(all="ignore"):  # frozen lanes may hold anything; results are checked
                 for tick in range(ticks + 1):
-                    t = tick * period
+                    t = self.tick_time(tick)
                     # Sensors, in the single run's order: draws, encoders, radar, accelerometer.
                     if self.ideal:
                         omega = vt / radius
@@ -761,12 +762,13 @@ class _Statistics:
     so equal what ``summarize`` finds in the whole table; the stopping point is interpolated
     by ``results.stopping_point`` itself, from the two rows around the stop. A run that has
     ended keeps its last state (the loop freezes it), so its final speed and distance are
-    simply the current ones, and its row time is ``(rows - 1) period`` as in the loop.
+    simply the current ones, and its row time is ``tick_time(rows - 1)`` as in the loop.
     """
 
-    def __init__(self, lanes: int, slip_target: np.ndarray, period: float) -> None:
+    def __init__(self, lanes: int, slip_target: np.ndarray,
+                 tick_time: Callable[[int], float]) -> None:
         self.target = slip_target
-        self.period = period
+        self.tick_time = tick_time
         self.rows = np.zeros(lanes, dtype=int)
         nan = np.full(lanes, np.nan)
         self.va, self.dist = nan.copy(), nan.copy()
@@ -827,15 +829,14 @@ class _Statistics:
 
     def stop(self, stopped: np.ndarray) -> None:
         """Record where the runs that stopped on this row came to rest."""
-        period = self.period
         for lane in np.flatnonzero(stopped):
             tick = int(self.rows[lane]) - 1
             if tick == 0:
-                t = np.array([tick * period])
+                t = np.array([self.tick_time(tick)])
                 va = np.array([self.va[lane]])
                 dist = np.array([self.dist[lane]])
             else:
-                t = np.array([(tick - 1) * period, tick * period])
+                t = np.array([self.tick_time(tick - 1), self.tick_time(tick)])
                 va = np.array([self.prev_va[lane], self.va[lane]])
                 dist = np.array([self.prev_dist[lane], self.dist[lane]])
             self.stop_time[int(lane)] = stopping_point(t, va, dist)
@@ -852,7 +853,7 @@ class _Statistics:
         else:
             settling = float(self.settled_t[lane])
         summary: dict[str, Any] = {
-            "duration": float((int(self.rows[lane]) - 1) * self.period),
+            "duration": float(self.tick_time(int(self.rows[lane]) - 1)),
             "final_speed": float(self.va[lane]),
             "distance": float(self.dist[lane]),
             "max_slip": float(self.best_slip[lane]),

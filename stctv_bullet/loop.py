@@ -124,6 +124,7 @@ def run_closed_loop(
     try:
         state: PlantState = plant.reset()
         for tick in range(ticks + 1):
+            t = run.tick_time(tick)
             meas = sensors.read(state)
             out = controller.update(meas)
             torque = actuator.apply(out.torque_cmd)  # NaN for a NaN command: none is applied
@@ -131,7 +132,7 @@ def run_closed_loop(
             vt = state.vt
             va = state.va
             row = (
-                tick * period, va, vt, vt / radius, slip_ratio(va, vt),
+                t, va, vt, vt / radius, slip_ratio(va, vt),
                 est.va, est.vt, est.slip, out.s, out.phi,
                 out.torque_cmd, torque, state.traction, est.traction, state.resistance,
                 state.accel, est.accel, state.distance,
@@ -140,12 +141,12 @@ def run_closed_loop(
             )
             # The first five columns are finite when the true speeds are.
             if not (math.isfinite(va) and math.isfinite(vt)):
-                raise PlantDivergence(tick * period, "non-finite speeds")
+                raise PlantDivergence(t, "non-finite speeds")
             trajectory.append(row)
             if not math.isfinite(out.torque_cmd):  # the run ends after the row that shows it
-                raise non_finite_command(tick * period, est.va, est.accel, est.traction)
+                raise non_finite_command(t, est.va, est.accel, est.traction)
             if progress is not None:
-                progress(tick * period)
+                progress(t)
             if braking and va <= STOP_SPEED:
                 result.status = "stopped"
                 break

@@ -8,6 +8,8 @@ The values are those of the project's reference model (``shared/spec/PHYSICS.md`
 
 from __future__ import annotations
 
+import fractions
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -254,6 +256,23 @@ class RunParams:
     def control_period(self) -> float:
         """Control period (s)."""
         return self.steps_per_tick * self.dt
+
+    def tick_time(self, tick: int) -> float:
+        """Time of control tick ``tick`` (s): ``tick steps_per_tick dt`` rounded once.
+
+        dt is taken as the decimal it is written as (0.001, not the binary double next to
+        it), so the times are the nearest doubles to the decimals they are: the tables read
+        0.009 s rather than the 0.009000000000000001 of ``9 * 0.001``. They differ from
+        ``tick * control_period`` by a rounding at most.
+        """
+        numerator, denominator = self._period_ratio
+        return tick * numerator / denominator  # int / int: one rounding
+
+    @functools.cached_property
+    def _period_ratio(self) -> tuple[int, int]:
+        # steps_per_tick times dt's shortest decimal text, as integers (0.001 -> 1/1000).
+        numerator, denominator = fractions.Fraction(repr(self.dt)).as_integer_ratio()
+        return self.steps_per_tick * numerator, denominator
 
     @property
     def ticks(self) -> int:

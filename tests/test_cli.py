@@ -38,6 +38,10 @@ def test_run_writes_trajectory_summary_and_plot(tmp_path: Path, capsys) -> None:
     for name in REQUIRED_COLUMNS:
         assert name in cols
     assert len(cols["t"]) == 1001 and cols["t"][-1] == pytest.approx(1.0)
+    # The times are the decimals they stand for: "0.009", not "0.009000000000000001".
+    times = [line.split(",", 1)[0] for line in
+             (out / "trajectory.csv").read_text().splitlines() if line[:1].isdigit()]
+    assert times == [repr(k / 1000) for k in range(1001)]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["engine"] == "analytic" and summary["scenario"] == "accel_frozen_snow"
     assert summary["version"] and summary["status"] == "completed"

@@ -697,3 +697,20 @@ def test_the_stiffness_limit_refuses_no_preset_at_any_allowed_step(preset: str, 
     5 ms)."""
     scenario_from_dict({"terrain": {"preset": preset},
                         "scenario": {"dt": dt, "control_rate": 1.0 / dt}}, "<test>")
+
+
+@pytest.mark.parametrize("dt, rate, tick, expected", [
+    (0.001, 1000.0, 9, 0.009),
+    (0.0005, 1000.0, 9, 0.009),
+    (0.003, 1000.0 / 3.0, 7, 0.021),
+    (1e-05, 1000.0, 4379, 4.379),
+    (0.001, 500.0, 3, 0.006),
+])
+def test_tick_times_are_the_decimals_they_stand_for(dt: float, rate: float, tick: int,
+                                                    expected: float) -> None:
+    """``tick steps dt`` rounded once from dt's decimal text (9 * 0.001 is
+    0.009000000000000001), and never more than a rounding from ``tick * control_period``."""
+    run = params.RunParams(duration=10.0, dt=dt, control_rate=rate)
+    assert run.tick_time(tick) == expected
+    for k in range(run.ticks + 1):
+        assert abs(run.tick_time(k) - k * run.control_period) <= math.ulp(k * run.control_period)
