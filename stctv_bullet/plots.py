@@ -25,6 +25,29 @@ def _save(fig: Figure, path: str | Path) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
+def s_axis_limit(s: np.ndarray) -> float:
+    """Half-height (m/s) of the S panel: 1.3 times the largest |S|, at least 1.3e-3."""
+    span = max(float(np.max(np.abs(s))) if len(s) else 1.0, 1e-3)
+    return 1.3 * span
+
+
+def boundary_layer_label(t: np.ndarray, s: np.ndarray, phi: np.ndarray, limit: float) -> str:
+    """Legend text of the +-Phi curves on an S panel of half-height ``limit`` (m/s).
+
+    Phi grows towards eta/lam, often far beyond S: the axes follow S, and the label says
+    when the layer left the panel, how far it went and, when S stayed inside it there,
+    that the law then makes S' = -lam S.
+    """
+    label = "+-Phi (boundary layer)"
+    beyond = np.flatnonzero(np.abs(phi) > limit)
+    if len(beyond):
+        label += (f"; off scale from {t[beyond[0]]:.4g} s,"
+                  f" up to {float(np.max(np.abs(phi))):.4g} m/s")
+        if np.all(np.abs(s[beyond]) < np.abs(phi[beyond])):
+            label += ": S inside it, S' = -lam S"
+    return label
+
+
 def plot_run(
     columns: Mapping[str, np.ndarray],
     path: str | Path,
@@ -73,11 +96,11 @@ def plot_run(
     ax_torque.legend(loc="best", fontsize=8)
 
     s, phi = columns["s"], columns["phi"]
+    limit = s_axis_limit(s)
     ax_s.plot(t, s, color="C0", label="S")
-    ax_s.plot(t, phi, color="C3", ls="--", lw=0.8, label="+-Phi (boundary layer)")
+    ax_s.plot(t, phi, color="C3", ls="--", lw=0.8, label=boundary_layer_label(t, s, phi, limit))
     ax_s.plot(t, -phi, color="C3", ls="--", lw=0.8)
-    span = max(float(np.max(np.abs(s))) if len(s) else 1.0, 1e-3)
-    ax_s.set_ylim(-1.3 * span, 1.3 * span)  # Phi grows to eta/lam, far beyond S
+    ax_s.set_ylim(-limit, limit)
     ax_s.set_ylabel("S (m/s)")
     ax_s.set_xlabel("time (s)")
     ax_s.legend(loc="best", fontsize=8)

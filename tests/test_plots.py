@@ -1,0 +1,47 @@
+"""The run plot's S panel: its axes follow S, and the +-Phi legend says where the layer went."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from conftest import analytic_run
+from stctv_bullet.plots import boundary_layer_label, s_axis_limit
+
+
+def test_a_layer_within_the_panel_is_labelled_plainly() -> None:
+    t = np.array([0.0, 0.1, 0.2])
+    s = np.array([0.0, 0.5, -1.0])
+    phi = np.array([0.0, 0.4, 0.9])
+    limit = s_axis_limit(s)
+    assert limit == 1.3
+    assert boundary_layer_label(t, s, phi, limit) == "+-Phi (boundary layer)"
+
+
+def test_a_layer_off_scale_names_when_and_how_far() -> None:
+    t = np.array([0.0, 0.1, 0.2, 0.3])
+    s = np.array([0.0, 0.5, -1.0, 0.2])
+    phi = np.array([0.0, 1.0, 1.5, 40.0])
+    label = boundary_layer_label(t, s, phi, s_axis_limit(s))
+    assert label == ("+-Phi (boundary layer); off scale from 0.2 s, up to 40 m/s:"
+                     " S inside it, S' = -lam S")
+    # Where S is outside the layer the law is not S' = -lam S, and the label does not say so.
+    s_outside = np.array([0.0, 0.5, -1.0, 41.0])
+    label = boundary_layer_label(t, s_outside, phi, 1.3)
+    assert label == "+-Phi (boundary layer); off scale from 0.2 s, up to 40 m/s"
+
+
+def test_the_acceleration_run_layer_tends_to_eta_over_lam() -> None:
+    """Phi' = eta - lam Phi from phi0 = 0: the label's largest Phi is just under eta / lam."""
+    result = analytic_run("accel_frozen_snow", False)
+    columns = result.trajectory.as_dict()
+    controller = result.scenario.controller
+    label = boundary_layer_label(columns["t"], columns["s"], columns["phi"],
+                                 s_axis_limit(columns["s"]))
+    match = re.search(r"up to ([0-9.e+]+) m/s", label)
+    assert match is not None, label
+    asymptote = controller.eta / controller.lam
+    largest = float(match.group(1))
+    assert 0.999 * asymptote <= largest <= asymptote
+    assert label.endswith("S' = -lam S")  # the loop sits inside its layer once it has grown
