@@ -97,9 +97,28 @@ def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
         data = read_scenario_dict(path)
         if assignments:
             data = apply_overrides(data, assignments)
-        return scenario_from_dict(data, source=str(path))
+        scenario = scenario_from_dict(data, source=str(path))
     except ScenarioError as err:
         raise CliError(_blame_set(err, overrides)) from None
+    _caution(scenario)
+    return scenario
+
+
+def _caution(scenario: Scenario, runs: Sequence[Scenario] = ()) -> None:
+    """Print, on stderr, what the scenario's settings are known to do that its user may not
+    expect (one line, prefixed ``note:``); the run goes on. With ``runs`` (a sweep's), the note
+    counts the runs it concerns."""
+    from .estimators import estimator_caution
+
+    if not runs:
+        note = estimator_caution(scenario)
+        if note is not None:
+            print(f"note: {scenario.source}: {note}", file=sys.stderr)
+        return
+    notes = [note for note in map(estimator_caution, runs) if note is not None]
+    if notes:
+        print(f"note: {scenario.source}: {len(notes)} of {len(runs)} runs: {notes[0]}",
+              file=sys.stderr)
 
 
 def _blame_set(err: Exception, texts: Sequence[str]) -> str:
@@ -385,6 +404,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         prepare_output_dir(out.parent, [out.name])
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set)) from None
+    _caution(scenarios[0], scenarios)
     if args.engine == "analytic":
         # Simulated seconds of the batch (all parameter sets advance together).
         bar, progress = progress_bar(f"sweep {name}", None,

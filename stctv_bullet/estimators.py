@@ -8,7 +8,9 @@ acceleration or calculated with equation (7) in [1]"). Two estimators are offere
     ``H = M a + R(va_meas)``, ``x1dot = a``, with ``a`` the accelerometer's reading less its
     offset as :class:`GroundSpeedFilter` estimates it.
 ``"model"``
-    ``H = H(i_meas, M g)`` from the terrain model, ``x1dot = (H - R(va_meas)) / M``.
+    ``H = H(i_meas, M g)`` from the terrain model, ``x1dot = (H - R(va_meas)) / M``. Its
+    error grows as ``(dH/di) sigma_v / D`` when the speed ``D`` falls: with realistic sensors
+    it stalls a start from rest (:func:`estimator_caution`; README, "The estimator near rest").
 
 The estimators are plain functions (:func:`filter_gains`, :func:`ground_speed_step`,
 :func:`estimate_state`) on floats (one run) or arrays (a batch of runs, where the method may
@@ -24,11 +26,29 @@ from typing import Any
 
 import numpy as np
 
-from .params import SensorParams, TerrainParams, VehicleParams
+from .params import Scenario, SensorParams, TerrainParams, VehicleParams
 from .sensors import Measurements
 from .terrain import Number, TerrainModel, _any, _ops, per_element
 
 ESTIMATORS = ("acceleration", "model")
+
+
+def estimator_caution(scenario: Scenario) -> str | None:
+    """A one-line note when the scenario drives with the model estimate of H on realistic
+    sensors (None otherwise).
+
+    Near rest H(i_meas) turns the speed sensors' noise and the encoder's first silent ticks
+    into traction errors of the size of the peak traction: on ``accel_frozen_snow`` a start
+    from rest stalls and one from 0.5 m/s creeps at 0.75 m/s, where the acceleration estimate
+    reaches 13.8 m/s (tested). Braking from speed is not affected.
+    """
+    controller = scenario.controller
+    if (controller.enabled and controller.estimator == "model" and not scenario.sensors.ideal
+            and scenario.driver.torque > 0.0):
+        return ('[controller] estimator = "model" with realistic sensors: near rest its '
+                "estimate of H is mostly sensor noise, and a start from rest may stall "
+                '(estimator = "acceleration" does not; README, "The estimator near rest")')
+    return None
 
 
 @dataclass(frozen=True)

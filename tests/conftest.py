@@ -43,6 +43,20 @@ def analytic_run(name: str, ideal: bool) -> RunResult:
 
 
 @lru_cache(maxsize=None)
+def estimator_run(estimator: str, ideal: bool, start_speed: float = 0.0,
+                  lam: float | None = None) -> RunResult:
+    """``accel_frozen_snow`` on the analytic plant with the given estimate of H, started at
+    ``start_speed`` (m/s), optionally with another boundary-layer rate ``lam`` (1/s)."""
+    scenario = shipped("accel_frozen_snow", ideal)
+    controller = replace(scenario.controller, estimator=estimator)
+    if lam is not None:
+        controller = replace(controller, lam=lam)
+    scenario = replace(scenario, controller=controller,
+                       initial=replace(scenario.initial, va=start_speed, vt=start_speed))
+    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+
+
+@lru_cache(maxsize=None)
 def bullet_run(name: str, ideal: bool) -> RunResult:
     """A shipped scenario run once on the PyBullet plant (cached: runs are deterministic)."""
     from stctv_bullet.plants.bullet import BulletPlant

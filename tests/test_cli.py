@@ -704,3 +704,36 @@ def test_the_overlay_draws_each_distinct_slip_target_once(written_runs) -> None:
     assert legend == ["drive", "drive again", "brake", "i_d = 0.2", "i_d = -0.2"]
     unknown = comparison_figure({"drive": runs["drive"]}, "overlay", [None])
     assert [line.get_linestyle() for line in unknown.axes[0].get_lines()] == ["-"]
+
+
+@pytest.mark.parametrize("settings, noted", [
+    (['controller.estimator="model"'], True),
+    ([], False),  # the shipped acceleration estimate
+    (['controller.estimator="model"', "sensors.ideal=true"], False),
+    (['controller.estimator="model"', "controller.enabled=false"], False),
+])
+def test_run_notes_the_model_estimate_near_rest_and_goes_on(settings: list[str], noted: bool,
+                                                             tmp_path: Path, capsys) -> None:
+    words = [word for text in settings for word in ("--set", text)]
+    assert main(["run", "--engine", "analytic", "--out", str(tmp_path / "run"),
+                 "--set", "scenario.duration=0.05", *words]) == 0
+    err = capsys.readouterr().err.splitlines()
+    notes = [line for line in err if line.startswith("note:")]
+    assert len(notes) == int(noted)
+    if noted:
+        assert "accel_frozen_snow.toml" in notes[0] and '"The estimator near rest"' in notes[0]
+    assert (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_braking_with_the_model_estimate_is_not_noted(tmp_path: Path, capsys) -> None:
+    """From speed the model estimate brakes as the acceleration one does (README)."""
+    assert main(["run", "brake_frozen_snow", "--engine", "analytic", "--out", str(tmp_path),
+                 "--set", "scenario.duration=0.05", "--set", 'controller.estimator="model"']) == 0
+    assert "note:" not in capsys.readouterr().err
+
+
+def test_sweep_notes_how_many_runs_the_model_estimate_concerns(tmp_path: Path, capsys) -> None:
+    assert main(["sweep", "--set", 'controller.estimator="model","acceleration"',
+                 "--set", "scenario.duration=0.05", "--out", str(tmp_path / "s.csv")]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and ": 1 of 2 runs: " in notes[0]

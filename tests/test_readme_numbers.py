@@ -7,10 +7,14 @@ here until the README says what the code now does.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from conftest import ROOT, analytic_run, bullet_run
+from conftest import ROOT, analytic_run, bullet_run, estimator_run, shipped
+from stctv_bullet.loop import run_closed_loop
+from stctv_bullet.plants.analytic import AnalyticPlant
 
 README = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
 
@@ -76,3 +80,53 @@ def test_the_multibody_with_and_without_traction_control() -> None:
     says(f"reaches {controlled:.2f} m/s in 5 s; the fixed 5 800 N m spins the tracks to "
          f"{spinning.trajectory.column('slip')[-1]:.2f} and reaches "
          f"{spinning.summary()['final_speed']:.2f} m/s")
+
+
+def test_the_estimator_near_rest() -> None:
+    def error_rms(result, since: float = 2.0) -> float:
+        cols = result.trajectory.as_dict()
+        late = cols["t"] > since
+        return float(np.std((cols["traction_est"] - cols["traction"])[late]))
+
+    creeping, moving = estimator_run("model", False, 0.5), estimator_run("acceleration", False, 0.5)
+    cols = creeping.trajectory.as_dict()
+    late = cols["t"] > 2.0
+    slip_noise = float(np.std((cols["slip_meas"] - cols["slip"])[late]))
+    peak = estimator_run("acceleration", True).scenario
+    from stctv_bullet.terrain import TerrainModel, peak_slip
+
+    peak_force = TerrainModel(peak.vehicle, peak.terrain).traction(
+        peak_slip(peak.vehicle, peak.terrain))
+    says(f"| 0.5 m/s | {error_rms(creeping) / 1e3:.1f} kN "
+         f"({100 * error_rms(creeping) / peak_force:.0f} % of the {peak_force / 1e3:.0f} kN peak; slip "
+         f"noise {slip_noise:.3f} at {cols['va'][late].mean():.2f} m/s) | "
+         f"{error_rms(moving) / 1e3:.2f} kN | {creeping.summary()['final_speed']:.2f} / "
+         f"{moving.summary()['final_speed']:.2f} m/s |")
+    says(f"M sigma_a = {peak.vehicle.mass * peak.sensors.accel_noise:.0f} N")
+    from_rest = estimator_run("model", False)
+    says(f"| rest | (the vehicle stops) | | {from_rest.summary()['final_speed']:.2f} / "
+         f"{estimator_run('acceleration', False).summary()['final_speed']:.2f} m/s |")
+    start = from_rest.trajectory.as_dict()
+    silent = start["t"][start["vt_meas"] == 0.0]
+    first_count = float(start["t"][np.flatnonzero(start["vt_meas"] > 0.0)[0]])
+    assert silent[silent < first_count].size == round(first_count / 0.001)
+    says(f"none comes in for the first {first_count * 1e3:.0f} ms")
+    opening = start["t"] < first_count
+    says(f"the model estimate brakes ({start['traction_est'][opening].min() / 1e3:.0f} kN "
+         f"against a true +{start['traction'][opening].max() / 1e3:.0f} kN)")
+    says(f"holds the slip at {float(np.mean(cols['slip'][late])):.3f} instead of 0.2")
+    stalled = estimator_run("model", False, lam=64.0).summary()["final_speed"]
+    crept = estimator_run("model", False, lam=128.0).summary()["final_speed"]
+    assert stalled < 0.01
+    says(f"at lam = 64/s the vehicle still stalls from rest, at 128/s it creeps to {crept:.1f} m/s")
+    says(f"A start from 1 m/s or more reaches the target "
+         f"({estimator_run('model', False, 1.0).summary()['final_speed']:.2f} m/s)")
+    stops = set()
+    for estimator in ("model", "acceleration"):
+        scenario = shipped("brake_frozen_snow", False)
+        scenario = replace(scenario,
+                           controller=replace(scenario.controller, estimator=estimator))
+        summary = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").summary()
+        stops.add(f"{summary['stop_distance']:.2f}")
+    assert len(stops) == 1
+    says(f"the anti-lock stop takes {stops.pop()} m with either estimate")

@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import estimator_run
 from stctv_bullet.estimators import GroundSpeedFilter, StateEstimator
 from stctv_bullet.params import SensorParams, TerrainParams, VehicleParams
 from stctv_bullet.plants.base import PlantState
@@ -200,3 +201,32 @@ def test_the_encoder_window_near_rest_is_the_longest_whatever_the_counts_asked()
         encoder.read(0.0, 0.0)  # the first read fixes the namespace and the window bounds
         for speed in (0.0, 1e-300, 1e-3):
             assert encoder.window_ticks(speed, 10_000) == 100  # 0.1 s of 1 ms periods
+
+
+def test_the_model_estimator_amplifies_speed_noise_near_rest_and_stalls_a_start() -> None:
+    """H(i_meas) turns the measured slip's noise into traction noise ~ (dH/di) sigma_v / D,
+    large at low speed; H = M a_meas + R(va) has the accelerometer's M sigma_a whatever the
+    speed. With realistic sensors the noise of the model estimate, fed forward into the
+    torque, holds the drive back: the vehicle creeps or stalls (README, "The estimator near
+    rest"). With ideal sensors both estimators start alike."""
+    sensors = SensorParams()
+    mass = VehicleParams().mass
+    creeping = estimator_run("model", False, 0.5).trajectory.as_dict()
+    accelerating = estimator_run("acceleration", False, 0.5).trajectory.as_dict()
+    late = creeping["t"] > 2.0
+    model_noise = np.std((creeping["traction_est"] - creeping["traction"])[late])
+    accel_noise = np.std((accelerating["traction_est"] - accelerating["traction"])[late])
+    assert accel_noise == pytest.approx(mass * sensors.accel_noise, rel=0.1)
+    assert model_noise > 10.0 * accel_noise
+    assert np.max(creeping["va"]) < 1.0
+    assert accelerating["va"][-1] > 13.0
+    from_rest = estimator_run("model", False).trajectory.as_dict()
+    assert np.max(from_rest["va"]) < 0.2 and from_rest["va"][-1] < 0.01
+    # the start: one encoder count is 0.75 mm of track, none has come in for the first ticks,
+    # so the measured slip is negative and the estimate brakes while the truth drives
+    first = from_rest["t"] <= 0.01
+    assert np.all(from_rest["vt_meas"][first] == 0.0)
+    assert np.all(from_rest["traction_est"][first][1:] < 0.0)
+    assert np.all(from_rest["traction"][first][1:] > 0.0)
+    for estimator in ("model", "acceleration"):
+        assert estimator_run(estimator, True).summary()["final_speed"] > 13.0
