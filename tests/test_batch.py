@@ -60,9 +60,12 @@ def mixed_runs(ideal: bool) -> list[Scenario]:
         brake,
         changed(shipped("brake_frozen_snow_no_tc", ideal), sensors=dict(seed=3)),
         # the literature snow's peak near 2 % slip with the model estimator: a chattering,
-        # chaotic loop, where any difference in the last bit would grow to the percent
+        # chaotic loop, where any difference in the last bit would grow to the percent. Ideal
+        # sensors: on realistic ones the model estimate stalls the start (README, "The
+        # estimator near rest"), and a lane held near rest makes every lane of the batch take
+        # ~10 substeps a tick (35 s instead of 4; substeps have their own test below)
         changed(accel, controller=dict(slip_target="peak", estimator="model"),
-                terrain=dict(kw=0.022)),
+                terrain=dict(kw=0.022), sensors=dict(ideal=True)),
         changed(brake, controller=dict(slip_target="peak"), vehicle=dict(mass=9000.0),
                 initial=dict(va=12.0, vt=12.0), sensors=dict(seed=11)),
         changed(accel, terrain=dict(c=800.0, phi_deg=25.0, kr=0.5), driver=dict(torque=7000.0),
