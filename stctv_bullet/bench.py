@@ -166,13 +166,29 @@ def batch_runs_per_second(scenario: Scenario, sets: int, repeat: int,
 
 
 def machine() -> dict[str, Any]:
-    """What the numbers were measured on."""
+    """What the numbers were measured on: two machines of one kind differ by 2x here (an
+    Intel Xeon and an AMD EPYC, both with 2 cores), so the processor's name goes with them."""
     return {
         "platform": platform.platform(),
         "processor": platform.machine(),
+        "cpu_model": cpu_model(),
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
     }
+
+
+def cpu_model(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
+    """The processor's name as the system gives it (Linux: ``model name`` of
+    ``/proc/cpuinfo``; elsewhere :func:`platform.processor`), ``""`` when unknown."""
+    try:
+        text = Path(cpuinfo).read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return platform.processor()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "model name":
+            return value.strip()
+    return platform.processor()
 
 
 def run_benchmark(repeat: int = 5, batch_sets: int = 1000,
