@@ -34,3 +34,25 @@ def test_public_api_has_docstrings(name: str) -> None:
                 if not inspect.getdoc(getattr(obj, method_name)):
                     missing.append(f"{attr}.{method_name}")
     assert not missing, f"{name}: no docstring on {', '.join(missing)}"
+
+
+def _scenario_tables() -> list[str]:
+    from stctv_bullet.scenario import _TABLES
+
+    return list(_TABLES)
+
+
+@pytest.mark.parametrize("table", _scenario_tables())
+def test_readme_names_every_key_of_every_scenario_table(table: str) -> None:
+    """The README's scenario table is where users look a key up: none is left out of its row."""
+    import re
+
+    from conftest import ROOT
+    from stctv_bullet.scenario import _table_keys
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    rows = [line for line in readme.splitlines() if line.startswith(f"| `[{table}]` |")]
+    assert len(rows) == 1, f"the README's scenario table has no single row for [{table}]"
+    named = set(re.findall(r"`([a-z_0-9]+)(?: = [^`]*)?`", rows[0]))
+    missing = sorted(set(_table_keys(table)) - named)
+    assert not missing, f"the README's [{table}] row leaves out {', '.join(missing)}"
