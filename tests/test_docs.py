@@ -56,3 +56,14 @@ def test_readme_names_every_key_of_every_scenario_table(table: str) -> None:
     named = set(re.findall(r"`([a-z_0-9]+)(?: = [^`]*)?`", rows[0]))
     missing = sorted(set(_table_keys(table)) - named)
     assert not missing, f"the README's [{table}] row leaves out {', '.join(missing)}"
+
+
+def test_readme_names_every_column_of_the_sweep_table() -> None:
+    from conftest import ROOT
+    from stctv_bullet.batch import METRIC_UNITS
+
+    readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    start = readme.index("writes one CSV row per combination")
+    sentence = readme[start:readme.index("first line)", start)]
+    missing = [name for name in METRIC_UNITS if f"`{name}`" not in sentence]
+    assert not missing, f"the README's sweep section leaves out {', '.join(missing)}"
