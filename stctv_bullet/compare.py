@@ -24,6 +24,10 @@ COMPARISON_FILES = ("comparison.json", "comparison.png")
 #: Metrics compared side by side.
 SIDE_BY_SIDE = ("final_speed", "distance", "stop_time", "stop_distance", "settling_time",
                 "max_slip", "final_slip")
+#: Metrics whose difference the terminal table gives in their own unit rather than in per cent:
+#: a settling time of 0.33 against 0.83 s reads as +0.51 s, not +155 %; slips are already
+#: ratios, and a final slip near zero would make its per cent meaningless.
+ABSOLUTE_DIFFERENCE = ("settling_time", "max_slip", "final_slip")
 
 
 def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
@@ -37,7 +41,9 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
     dict
         ``rms``/``max`` differences of ``va, vt, slip`` (m/s, -), the mean absolute slip
         difference after :data:`SLIP_COMPARISON_START`, and the summary metrics side by side with
-        their relative difference.
+        their ``difference`` (other minus reference, in the metric's unit) and
+        ``relative_diff`` (that over ``|reference|``; None at a zero reference and for the final
+        speed of two stopped runs).
     """
     a = reference.trajectory.as_dict()
     b = other.trajectory.as_dict()
@@ -66,11 +72,14 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         if key not in ma and key not in mb:
             continue
         va, vb = ma.get(key), mb.get(key)
-        rel = None
-        if (isinstance(va, float) and isinstance(vb, float) and va != 0.0 and math.isfinite(va)
-                and not (stopped and key == "final_speed")):
-            rel = (vb - va) / abs(va)
-        side[key] = {reference.engine: va, other.engine: vb, "relative_diff": rel}
+        rel = difference = None
+        if isinstance(va, float) and isinstance(vb, float) and math.isfinite(va) \
+                and math.isfinite(vb):
+            difference = vb - va
+            if va != 0.0 and not (stopped and key == "final_speed"):
+                rel = difference / abs(va)
+        side[key] = {reference.engine: va, other.engine: vb, "difference": difference,
+                     "relative_diff": rel}
     out["metrics"] = side
     if "bullet" in (reference.engine, other.engine):
         out["load_transfer_estimate"] = load_transfer_estimate(reference)
@@ -226,7 +235,8 @@ def _cell(value: Any) -> str:
 
 def comparison_lines(document: Mapping[str, Any]) -> list[str]:
     """A :func:`comparison_document` as text for the terminal: per comparison, the metrics side
-    by side with their relative difference, the load-transfer estimate of the headline metric
+    by side with their difference (relative, or in the metric's unit for
+    :data:`ABSOLUTE_DIFFERENCE`), the load-transfer estimate of the headline metric
     and the slip agreement after the first second."""
     reference = document["reference"]
     lines = []
@@ -239,9 +249,13 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
         estimate = m.get("load_transfer_estimate") or {}
         for key, values in m["metrics"].items():
             label, unit = _METRIC_LABELS[key], METRIC_UNITS[key]
-            rel = values["relative_diff"]
+            rel, difference = values["relative_diff"], values.get("difference")
+            if key in ABSOLUTE_DIFFERENCE:
+                shown = "" if difference is None else f"{difference:+.3g} {unit}"
+            else:
+                shown = "" if rel is None else f"{100 * rel:+.2f} %"
             row = (f"  {label + ' (' + unit + ')':<20} {_cell(values[reference]):>10} "
-                   f"{_cell(values[other]):>10} {'' if rel is None else f'{100 * rel:+.2f} %':>10}")
+                   f"{_cell(values[other]):>10} {shown:>10}")
             if key == estimate.get("metric") and estimate.get("expected_relative_diff") is not None:
                 row += (f"   quasi-static load transfer expects "
                         f"{100 * estimate['expected_relative_diff']:+.2f} %")

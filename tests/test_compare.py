@@ -191,7 +191,8 @@ def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, cap
     for key in ("va_rms_diff", "va_max_diff", "vt_rms_diff", "slip_rms_diff",
                 "slip_mean_abs_diff_after_1s", "load_transfer_estimate"):
         assert key in m
-    assert set(m["metrics"]["final_speed"]) == {"bullet", "analytic", "relative_diff"}
+    assert set(m["metrics"]["final_speed"]) == {"bullet", "analytic", "difference",
+                                                "relative_diff"}
     # The terminal shows the same numbers side by side, with the load-transfer estimate.
     speed = m["metrics"]["final_speed"]
     row = next(line for line in printed.splitlines() if "final speed (m/s)" in line).split()
@@ -199,6 +200,11 @@ def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, cap
                                                            rel=1e-3)
     assert f"{100 * speed['relative_diff']:+.2f} %" in " ".join(row)
     assert "load transfer expects" in " ".join(row)
+    # A settling time's difference is in seconds, a slip's in slip: not in per cent of them.
+    settling = m["metrics"]["settling_time"]
+    assert settling["difference"] == settling["bullet"] - settling["analytic"]
+    row = next(line for line in printed.splitlines() if "settling time (s)" in line)
+    assert row.rstrip().endswith(f"{settling['difference']:+.3g} s") and "%" not in row
     # ... and the difference split by the force it comes from, as in comparison.json.
     parts = m["difference_breakdown"]["relative"]
     line = next(line for line in printed.splitlines() if "by the force it comes from" in line)
