@@ -272,6 +272,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
         if file in seen:
             raise CliError(f"{given}: the run {seen[file]} again; give each run once")
         seen[file] = given
+        if run.summary_problem:
+            print(f"note: {run.summary_problem}; the run is labelled {run.label!r}, "
+                  "without its slip target", file=sys.stderr)
         tables.append((run.label, given, run.columns, run.slip_target))
     labels = [label for label, *_ in tables]
     runs = {}

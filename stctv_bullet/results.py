@@ -190,6 +190,9 @@ class WrittenRun:
     columns: dict[str, np.ndarray]
     #: The summary document beside it, None where there is none or it is not one.
     summary: dict[str, Any] | None
+    #: Why a ``summary.json`` that lies beside the trajectory was not used ("" when there is
+    #: none or it was read): the run is then labelled from its folder, without its target.
+    summary_problem: str = ""
 
     @property
     def label(self) -> str:
@@ -273,14 +276,19 @@ def read_run(path: str | Path) -> WrittenRun:
     if data.shape[1] != len(header):
         raise ValueError(f"{csv_path}: not a trajectory ({len(header)} column names, "
                          f"{data.shape[1]} values a row)")
-    summary = None
+    summary, problem = None, ""
     summary_path = csv_path.with_name("summary.json")
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):  # none, unreadable, not JSON (UnicodeDecodeError too)
-        summary = None
-    return WrittenRun(csv_path, {name: data[:, k] for k, name in enumerate(header)},
-                      summary if isinstance(summary, dict) else None)
+    if summary_path.exists():
+        try:
+            summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        except OSError as err:
+            problem = f"cannot read it ({err.strerror or err})"
+        except ValueError:  # not JSON (UnicodeDecodeError too)
+            problem = "not JSON"
+        if not problem and not isinstance(summary, dict):
+            problem, summary = "not a run's summary (not a JSON object)", None
+    return WrittenRun(csv_path, {name: data[:, k] for k, name in enumerate(header)}, summary,
+                      f"{summary_path}: {problem}" if problem else "")
 
 
 def settling_time(t: np.ndarray, slip: np.ndarray, target: float,

@@ -529,21 +529,23 @@ def test_read_run_gives_the_written_columns_and_summary(written_runs) -> None:
     assert run.label == "accel_frozen_snow [analytic]" and run.slip_target == 0.2
 
 
-@pytest.mark.parametrize("summary, label, target", [
+@pytest.mark.parametrize("summary, label, target, problem", [
     ('{"scenario": "x", "engine": "analytic", "metrics": {"slip_target": -0.2}}',
-     "x [analytic]", -0.2),
-    ('{"metrics": [1], "scenario": 3}', "my_run", None),
-    ('{"metrics": {"slip_target": "abc"}}', "my_run", None),
-    ('{"metrics": {"slip_target": true}}', "my_run", None),
-    ('[1, 2]', "my_run", None),
-    ("not json", "my_run", None),
-    (b"\xff\xfe", "my_run", None),
+     "x [analytic]", -0.2, ""),
+    ('{"metrics": [1], "scenario": 3}', "my_run", None, ""),
+    ('{"metrics": {"slip_target": "abc"}}', "my_run", None, ""),
+    ('{"metrics": {"slip_target": true}}', "my_run", None, ""),
+    ('[1, 2]', "my_run", None, "not a run's summary (not a JSON object)"),
+    ("not json", "my_run", None, "not JSON"),
+    (b"\xff\xfe", "my_run", None, "not JSON"),
 ])
 def test_a_summary_of_another_shape_is_left_out_of_the_label(summary: str | bytes, label: str,
-                                                              target: float | None,
-                                                              written_runs, tmp_path: Path) -> None:
+                                                              target: float | None, problem: str,
+                                                              written_runs, tmp_path: Path,
+                                                              capsys) -> None:
     """A hand-edited or foreign summary.json cannot break a plot: what is not a string or a
-    number of the expected place is ignored."""
+    number of the expected place is ignored, and a file that is no summary at all is named in
+    a note, for the label and the target it would have given are missing."""
     from stctv_bullet.results import read_run
 
     tc, _ = written_runs
@@ -555,6 +557,11 @@ def test_a_summary_of_another_shape_is_left_out_of_the_label(summary: str | byte
     write(summary)
     run = read_run(run_dir)
     assert (run.label, run.slip_target) == (label, target)
+    assert run.summary_problem == (f"{run_dir / 'summary.json'}: {problem}" if problem else "")
+    assert main(["plot", str(run_dir), "--out", str(tmp_path / "o.png")]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
+    assert notes == ([f"note: {run.summary_problem}; the run is labelled 'my_run', without "
+                      "its slip target"] if problem else [])
 
 
 def test_plot_reads_a_table_with_a_byte_order_mark(written_runs, tmp_path: Path) -> None:
