@@ -90,7 +90,9 @@ def assert_same_trajectory(got: dict, expected: dict) -> None:
         np.testing.assert_allclose(got[name], column, rtol=REL, atol=0.0, err_msg=name)
 
 
-@pytest.mark.parametrize("ideal", [True, False])
+# The all-ideal half runs with the slow tests (CI runs both): by default ideal lanes are checked
+# against single runs here (the stiff-snow lane) and in the time-base test below.
+@pytest.mark.parametrize("ideal", [pytest.param(True, marks=pytest.mark.slow), False])
 def test_batch_equals_single_runs(ideal: bool) -> None:
     """Full 5 s closed loops: every summary metric, and whole trajectories of a few runs."""
     scenarios = mixed_runs(ideal)

@@ -36,7 +36,10 @@ def headline(name: str) -> str:
     return "stop_distance" if name.startswith("brake") else "final_speed"
 
 
-@pytest.mark.parametrize("ideal", [True, False], ids=["ideal", "realistic"])
+# Realistic sensors move each engine's result by at most 0.11 %: that half runs with the slow
+# tests (CI runs both), to keep the default command's time.
+@pytest.mark.parametrize("ideal", [True, pytest.param(False, marks=pytest.mark.slow)],
+                         ids=["ideal", "realistic"])
 @pytest.mark.parametrize("name", SHIPPED)
 def test_engines_agree_on_uniform_pressure(name: str, ideal: bool) -> None:
     """With the paper's uniform pressure the multibody reproduces the two-state model.

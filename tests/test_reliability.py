@@ -33,7 +33,9 @@ def _start(out: Path, duration: float) -> subprocess.Popen:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+# SIGTERM takes the same path as SIGINT but for its number: it runs with the slow tests.
+@pytest.mark.parametrize("sig, status", [
+    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow), (signal.SIGINT, 130)])
 def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: int,
                                                           status: int) -> None:
     out = tmp_path / "run"
@@ -69,7 +71,8 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, status", [
+    (signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)])
 def test_a_signal_stops_a_sweep_and_its_worker_processes(tmp_path: Path, sig: int,
                                                          status: int) -> None:
     out = tmp_path / "sweep" / "s.csv"
