@@ -97,25 +97,25 @@ def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
         data = read_scenario_dict(path)
         if assignments:
             data = apply_overrides(data, assignments)
-        scenario = scenario_from_dict(data, source=str(path))
+        return scenario_from_dict(data, source=str(path))
     except ScenarioError as err:
         raise CliError(_blame_set(err, overrides)) from None
-    _caution(scenario)
-    return scenario
 
 
-def _caution(scenario: Scenario, runs: Sequence[Scenario] = ()) -> None:
-    """Print, on stderr, what the scenario's settings are known to do that its user may not
-    expect (one line, prefixed ``note:``); the run goes on. With ``runs`` (a sweep's), the note
-    counts the runs it concerns."""
+def _caution(scenario: Scenario, engines: Sequence[str],
+             runs: Sequence[Scenario] | None = None) -> None:
+    """Print, on stderr, what the scenario's settings are known to do on ``engines`` that its
+    user may not expect (one line, prefixed ``note:``); the run goes on. With ``runs`` (a
+    sweep's), the note counts the runs it concerns."""
     from .estimators import estimator_caution
 
-    if not runs:
-        note = estimator_caution(scenario)
+    if runs is None:
+        note = estimator_caution(scenario, engines)
         if note is not None:
             print(f"note: {scenario.source}: {note}", file=sys.stderr)
         return
-    notes = [note for note in map(estimator_caution, runs) if note is not None]
+    notes = [note for note in (estimator_caution(run, engines) for run in runs)
+             if note is not None]
     if notes:
         print(f"note: {scenario.source}: {len(notes)} of {len(runs)} runs: {notes[0]}",
               file=sys.stderr)
@@ -217,6 +217,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         prepare_output_dir(out, RUN_FILES)
     except OutputError as err:
         raise CliError(str(err)) from None
+    _caution(scenario, [args.engine])
     result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
     for path in write_run(result, out):
         print(f"wrote {path}")
@@ -237,6 +238,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         prepare_output_dir(out, files)
     except OutputError as err:
         raise CliError(str(err)) from None
+    _caution(scenario, ENGINES)
     results = {}
     for engine in ENGINES:
         results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
@@ -407,7 +409,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         prepare_output_dir(out.parent, [out.name])
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set)) from None
-    _caution(scenarios[0], scenarios)
+    _caution(scenarios[0], [args.engine], scenarios)
     if args.engine == "analytic":
         # Simulated seconds of the batch (all parameter sets advance together).
         bar, progress = progress_bar(f"sweep {name}", None,

@@ -251,7 +251,9 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
             label, unit = _METRIC_LABELS[key], METRIC_UNITS[key]
             rel, difference = values["relative_diff"], values.get("difference")
             if key in ABSOLUTE_DIFFERENCE:
-                shown = "" if difference is None else f"{difference:+.3g} {unit}"
+                # a slip to four decimals, a time to three significant digits with its unit
+                shown = "" if difference is None else (
+                    f"{difference:+.4f}" if unit == "-" else f"{difference:+.3g} {unit}")
             else:
                 shown = "" if rel is None else f"{100 * rel:+.2f} %"
             row = (f"  {label + ' (' + unit + ')':<20} {_cell(values[reference]):>10} "

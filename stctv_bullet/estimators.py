@@ -10,7 +10,8 @@ acceleration or calculated with equation (7) in [1]"). Two estimators are offere
 ``"model"``
     ``H = H(i_meas, M g)`` from the terrain model, ``x1dot = (H - R(va_meas)) / M``. Its
     error grows as ``(dH/di) sigma_v / D`` when the speed ``D`` falls: with realistic sensors
-    it stalls a start from rest (:func:`estimator_caution`; README, "The estimator near rest").
+    it stalls a start from rest, and on the multibody it leaves out the shear's lag behind the
+    slip (:func:`estimator_caution`; README, "The estimator near rest").
 
 The estimators are plain functions (:func:`filter_gains`, :func:`ground_speed_step`,
 :func:`estimate_state`) on floats (one run) or arrays (a batch of runs, where the method may
@@ -21,6 +22,7 @@ state and call them.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,22 +35,39 @@ from .terrain import Number, TerrainModel, _any, _ops, per_element
 ESTIMATORS = ("acceleration", "model")
 
 
-def estimator_caution(scenario: Scenario) -> str | None:
-    """A one-line note when the scenario drives with the model estimate of H on realistic
-    sensors (None otherwise).
+#: Initial speed (m/s) from which the model estimate on realistic sensors was measured to reach
+#: its target on ``accel_frozen_snow`` (from 1 m/s: 14.66 m/s after 5 s; from 0.5 m/s it creeps
+#: at 0.75 m/s): below it, :func:`estimator_caution` warns of the start.
+MODEL_ESTIMATE_START_SPEED = 1.0
+
+
+def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str | None:
+    """A one-line note when the scenario drives with the model estimate of H where it is known
+    to go wrong (None otherwise): on realistic sensors from below
+    :data:`MODEL_ESTIMATE_START_SPEED`, or on the ``"bullet"`` engine among ``engines``.
 
     Near rest H(i_meas) turns the speed sensors' noise and the encoder's first silent ticks
     into traction errors of the size of the peak traction: on ``accel_frozen_snow`` a start
     from rest stalls and one from 0.5 m/s creeps at 0.75 m/s, where the acceleration estimate
-    reaches 13.8 m/s (tested). Braking from speed is not affected.
+    reaches 13.8 and 14.3 m/s. On the multibody the track's shear lags the slip over the relaxation
+    length, which H(i) leaves out: its error during the start is 8-13 times the acceleration
+    estimate's (both tested). Braking from speed is not affected.
     """
     controller = scenario.controller
-    if (controller.enabled and controller.estimator == "model" and not scenario.sensors.ideal
+    if not (controller.enabled and controller.estimator == "model"
             and scenario.driver.torque > 0.0):
-        return ('[controller] estimator = "model" with realistic sensors: near rest its '
-                "estimate of H is mostly sensor noise, and a start from rest may stall "
-                '(estimator = "acceleration" does not; README, "The estimator near rest")')
-    return None
+        return None
+    reasons = []
+    if not scenario.sensors.ideal and scenario.initial.va < MODEL_ESTIMATE_START_SPEED:
+        reasons.append("with realistic sensors its estimate of H near rest is mostly sensor "
+                       "noise, and a start from rest may stall")
+    if "bullet" in engines:
+        reasons.append("on the bullet engine the track's shear lags the slip, which the "
+                       "estimate leaves out, and the start falls behind")
+    if not reasons:
+        return None
+    return (f'[controller] estimator = "model": {"; ".join(reasons)} (estimator = '
+            '"acceleration" does neither; README, "The estimator near rest")')
 
 
 @dataclass(frozen=True)

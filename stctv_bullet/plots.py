@@ -31,20 +31,26 @@ def s_axis_limit(s: np.ndarray) -> float:
     return 1.3 * span
 
 
-def boundary_layer_label(t: np.ndarray, s: np.ndarray, phi: np.ndarray, limit: float) -> str:
+def boundary_layer_label(t: np.ndarray, s: np.ndarray, phi: np.ndarray, limit: float,
+                         active: np.ndarray | None = None) -> str:
     """Legend text of the +-Phi curves on an S panel of half-height ``limit`` (m/s).
 
     Phi grows towards eta/lam, often far beyond S: the axes follow S, and the label says
-    when the layer left the panel, how far it went and, when S stayed inside it there,
-    that the law then makes S' = -lam S.
+    when the layer left the panel and how far it went. Where the controller set the torque
+    (``active``, the ``tc_active`` column; None: every row) with S inside the layer, the label
+    adds what the law asks there, S' = -lam S (the plant's errors, the torque's bounds and its
+    rate limit keep S from following it exactly); a run the controller never drove gets no
+    such line.
     """
     label = "+-Phi (boundary layer)"
     beyond = np.flatnonzero(np.abs(phi) > limit)
     if len(beyond):
         label += (f"; off scale from {t[beyond[0]]:.4g} s,"
                   f" up to {float(np.max(np.abs(phi))):.4g} m/s")
-        if np.all(np.abs(s[beyond]) < np.abs(phi[beyond])):
-            label += ": S inside it, S' = -lam S"
+        if active is not None:
+            beyond = beyond[np.asarray(active)[beyond] > 0.5]
+        if len(beyond) and np.all(np.abs(s[beyond]) < np.abs(phi[beyond])):
+            label += ": S inside it, where the law asks S' = -lam S"
     return label
 
 
@@ -98,7 +104,8 @@ def plot_run(
     s, phi = columns["s"], columns["phi"]
     limit = s_axis_limit(s)
     ax_s.plot(t, s, color="C0", label="S")
-    ax_s.plot(t, phi, color="C3", ls="--", lw=0.8, label=boundary_layer_label(t, s, phi, limit))
+    layer = boundary_layer_label(t, s, phi, limit, columns.get("tc_active"))
+    ax_s.plot(t, phi, color="C3", ls="--", lw=0.8, label=layer)
     ax_s.plot(t, -phi, color="C3", ls="--", lw=0.8)
     ax_s.set_ylim(-limit, limit)
     ax_s.set_ylabel("S (m/s)")

@@ -278,7 +278,7 @@ def read_run(path: str | Path) -> WrittenRun:
                          f"{data.shape[1]} values a row)")
     summary, problem = None, ""
     summary_path = csv_path.with_name("summary.json")
-    if summary_path.exists():
+    if summary_path.exists() or summary_path.is_symlink():  # a dangling link is named too
         try:
             summary = json.loads(summary_path.read_text(encoding="utf-8"))
         except OSError as err:

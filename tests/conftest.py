@@ -57,6 +57,21 @@ def estimator_run(estimator: str, ideal: bool, start_speed: float = 0.0,
 
 
 @lru_cache(maxsize=None)
+def estimator_start(estimator: str, engine: str, terrain: str) -> RunResult:
+    """The first 1.5 s of ``accel_frozen_snow`` on ``terrain`` with ideal sensors, the target at
+    the terrain's peak and the given estimate of H, on either engine."""
+    from stctv_bullet.params import TERRAIN_PRESETS
+    from stctv_bullet.runner import run_scenario
+
+    scenario = shipped("accel_frozen_snow", True)
+    scenario = replace(
+        scenario, terrain=TERRAIN_PRESETS[terrain], terrain_preset=terrain,
+        run=replace(scenario.run, duration=1.5),
+        controller=replace(scenario.controller, estimator=estimator, slip_target="peak"))
+    return run_scenario(scenario, engine)
+
+
+@lru_cache(maxsize=None)
 def bullet_run(name: str, ideal: bool) -> RunResult:
     """A shipped scenario run once on the PyBullet plant (cached: runs are deterministic)."""
     from stctv_bullet.plants.bullet import BulletPlant

@@ -66,6 +66,9 @@ def mixed_runs(ideal: bool) -> list[Scenario]:
         # ~10 substeps a tick (35 s instead of 4; substeps have their own test below)
         changed(accel, controller=dict(slip_target="peak", estimator="model"),
                 terrain=dict(kw=0.022), sensors=dict(ideal=True)),
+        # the model estimate on the scenario's own sensors: with realistic ones it stalls the
+        # start, near rest for the whole second (two substeps a tick on frozen snow)
+        changed(accel, controller=dict(estimator="model"), run=dict(duration=1.0)),
         changed(brake, controller=dict(slip_target="peak"), vehicle=dict(mass=9000.0),
                 initial=dict(va=12.0, vt=12.0), sensors=dict(seed=11)),
         changed(accel, terrain=dict(c=800.0, phi_deg=25.0, kr=0.5), driver=dict(torque=7000.0),
@@ -101,7 +104,7 @@ def test_batch_equals_single_runs(ideal: bool) -> None:
         alone = single(scenario)
         assert_same_summary(result.summaries[index], alone.summary())
         assert result.rows[index] == len(alone.trajectory)
-        if index in (0, 3, 5):
+        if index in (0, 3, 5, 6):
             assert_same_trajectory(result.trajectory(index), alone.trajectory.as_dict())
     statuses = set(result.status)
     assert statuses == {"completed", "stopped"}  # both kinds of ending are in the mix

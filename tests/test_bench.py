@@ -23,12 +23,18 @@ def test_engine_figures_split_the_loop_and_restore_bullet() -> None:
     assert figures["engine_step_us"] > 0.0 and figures["engine_python_us"] > 0.0
 
 
-def test_the_machine_names_its_processor(tmp_path) -> None:
+def test_the_machine_names_its_processor(tmp_path, monkeypatch) -> None:
     from stctv_bullet.bench import cpu_model, machine
 
     cpuinfo = tmp_path / "cpuinfo"
     cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC\n"
                        "processor\t: 1\nmodel name\t: AMD EPYC\n")
     assert cpu_model(cpuinfo) == "AMD EPYC"
-    assert isinstance(cpu_model(tmp_path / "missing"), str)  # no /proc: the platform's word
+    # No /proc, or no model name in it: the platform's word.
+    import platform
+
+    monkeypatch.setattr(platform, "processor", lambda: "the platform's word")
+    assert cpu_model(tmp_path / "missing") == "the platform's word"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\n")
+    assert cpu_model(cpuinfo) == "the platform's word"
     assert set(machine()) == {"platform", "processor", "cpu_model", "cpus", "python"}

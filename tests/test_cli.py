@@ -560,8 +560,22 @@ def test_a_summary_of_another_shape_is_left_out_of_the_label(summary: str | byte
     assert run.summary_problem == (f"{run_dir / 'summary.json'}: {problem}" if problem else "")
     assert main(["plot", str(run_dir), "--out", str(tmp_path / "o.png")]) == 0
     notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
-    assert notes == ([f"note: {run.summary_problem}; the run is labelled 'my_run', without "
-                      "its slip target"] if problem else [])
+    expected = (f"note: {run.summary_problem}; the run is labelled 'my_run', without its slip "
+                "target")
+    assert notes == ([expected] if problem else [])
+
+
+def test_a_dangling_summary_link_is_named(written_runs, tmp_path: Path, capsys) -> None:
+    from stctv_bullet.results import read_run
+
+    tc, _ = written_runs
+    run_dir = tmp_path / "linked"
+    run_dir.mkdir()
+    (run_dir / "trajectory.csv").write_bytes((tc / "trajectory.csv").read_bytes())
+    (run_dir / "summary.json").symlink_to(tmp_path / "gone.json")
+    run = read_run(run_dir)
+    assert run.summary is None and run.summary_problem.startswith(
+        f"{run_dir / 'summary.json'}: cannot read it (")
 
 
 def test_plot_reads_a_table_with_a_byte_order_mark(written_runs, tmp_path: Path) -> None:
@@ -713,23 +727,36 @@ def test_the_overlay_draws_each_distinct_slip_target_once(written_runs) -> None:
     assert [line.get_linestyle() for line in unknown.axes[0].get_lines()] == ["-"]
 
 
-@pytest.mark.parametrize("settings, noted", [
-    (['controller.estimator="model"'], True),
-    ([], False),  # the shipped acceleration estimate
-    (['controller.estimator="model"', "sensors.ideal=true"], False),
-    (['controller.estimator="model"', "controller.enabled=false"], False),
+@pytest.mark.parametrize("engine, settings, reasons", [
+    ("analytic", ['controller.estimator="model"'], ["realistic sensors"]),
+    ("analytic", [], []),  # the shipped acceleration estimate
+    ("analytic", ['controller.estimator="model"', "sensors.ideal=true"], []),
+    ("analytic", ['controller.estimator="model"', "controller.enabled=false"], []),
+    # from 1 m/s the model estimate reaches its target (README, "The estimator near rest")
+    ("analytic", ['controller.estimator="model"', "initial.va=1.0", "initial.vt=1.0"], []),
+    ("bullet", ['controller.estimator="model"', "sensors.ideal=true"], ["bullet engine"]),
+    ("bullet", ['controller.estimator="model"'], ["realistic sensors", "bullet engine"]),
 ])
-def test_run_notes_the_model_estimate_near_rest_and_goes_on(settings: list[str], noted: bool,
-                                                             tmp_path: Path, capsys) -> None:
+def test_run_notes_the_model_estimate_where_it_goes_wrong_and_goes_on(
+        engine: str, settings: list[str], reasons: list[str], tmp_path: Path, capsys) -> None:
     words = [word for text in settings for word in ("--set", text)]
-    assert main(["run", "--engine", "analytic", "--out", str(tmp_path / "run"),
-                 "--set", "scenario.duration=0.05", *words]) == 0
+    assert main(["run", "--engine", engine, "--out", str(tmp_path / "run"),
+                 "--set", "scenario.duration=0.02", *words]) == 0
     err = capsys.readouterr().err.splitlines()
     notes = [line for line in err if line.startswith("note:")]
-    assert len(notes) == int(noted)
-    if noted:
+    assert len(notes) == (1 if reasons else 0)
+    if reasons:
         assert "accel_frozen_snow.toml" in notes[0] and '"The estimator near rest"' in notes[0]
+        named = [reason for reason in ("realistic sensors", "bullet engine") if reason in notes[0]]
+        assert named == reasons
     assert (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_compare_notes_the_model_estimate_on_the_multibody(tmp_path: Path, capsys) -> None:
+    assert main(["compare", "--out", str(tmp_path / "cmp"), "--set", "scenario.duration=0.02",
+                 "--set", 'controller.estimator="model"', "--set", "sensors.ideal=true"]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and "bullet engine" in notes[0]
 
 
 def test_braking_with_the_model_estimate_is_not_noted(tmp_path: Path, capsys) -> None:

@@ -208,6 +208,9 @@ def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, cap
     assert settling["difference"] == settling["bullet"] - settling["analytic"]
     row = next(line for line in printed.splitlines() if "settling time (s)" in line)
     assert row.rstrip().endswith(f"{settling['difference']:+.3g} s") and "%" not in row
+    for key, label in (("max_slip", "max slip (-)"), ("final_slip", "final slip (-)")):
+        row = next(line for line in printed.splitlines() if label in line)
+        assert row.split()[-1] == f"{m['metrics'][key]['difference']:+.4f}"
     # ... and the difference split by the force it comes from, as in comparison.json.
     parts = m["difference_breakdown"]["relative"]
     line = next(line for line in printed.splitlines() if "by the force it comes from" in line)
@@ -238,3 +241,31 @@ def test_a_stopped_runs_final_speed_has_no_relative_difference() -> None:
     metrics = pair("brake_frozen_snow", True, "wheel_loads")["metrics"]
     assert metrics["final_speed"]["relative_diff"] is None
     assert metrics["stop_distance"]["relative_diff"] is not None
+
+
+def _estimate_error(result) -> float:
+    cols = result.trajectory.as_dict()
+    return float(np.sqrt(np.mean((cols["traction_est"] - cols["traction"]) ** 2)))
+
+
+@pytest.mark.parametrize("terrain", ["frozen_snow", "snow_literature"])
+def test_the_model_estimate_ignores_the_multibodys_shear_lag(terrain: str) -> None:
+    """H(i_meas) assumes the traction follows the slip at once, as on the paper's model. On the
+    multibody the track's shear builds up over its relaxation length, so during the start the
+    shear slip trails the kinematic slip the sensors give, and the model estimate misses the
+    traction by 8-13 times what the acceleration estimate does: the start falls behind (README,
+    "The estimator near rest"). With ideal sensors, over the first 1.5 s."""
+    from conftest import estimator_start
+
+    model = estimator_start("model", "bullet", terrain)
+    accel = estimator_start("acceleration", "bullet", terrain)
+    paper = estimator_start("model", "analytic", terrain)
+    assert _estimate_error(paper) < 1.0  # H(i) is the paper's plant's own law: exact
+    assert _estimate_error(model) > 5.0 * _estimate_error(accel)
+    cols = model.trajectory.as_dict()
+    shear = 0.5 * (cols["slip_state_left"] + cols["slip_state_right"])
+    assert np.sqrt(np.mean((cols["slip"] - shear) ** 2)) > 0.1  # the lag the estimate ignores
+    speed = {name: run.summary()["final_speed"] for name, run in
+             (("model", model), ("accel", accel), ("paper", paper))}
+    assert speed["accel"] == pytest.approx(speed["paper"], rel=0.05)
+    assert speed["model"] < 0.8 * speed["paper"]

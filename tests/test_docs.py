@@ -5,10 +5,14 @@ from __future__ import annotations
 import importlib
 import inspect
 import pkgutil
+import re
 
 import pytest
 
 import stctv_bullet
+from conftest import ROOT
+from stctv_bullet.batch import METRIC_UNITS
+from stctv_bullet.scenario import _TABLES, _table_keys
 
 MODULES = sorted(
     info.name for info in pkgutil.walk_packages(stctv_bullet.__path__, "stctv_bullet.")
@@ -36,34 +40,26 @@ def test_public_api_has_docstrings(name: str) -> None:
     assert not missing, f"{name}: no docstring on {', '.join(missing)}"
 
 
-def _scenario_tables() -> list[str]:
-    from stctv_bullet.scenario import _TABLES
-
-    return list(_TABLES)
-
-
-@pytest.mark.parametrize("table", _scenario_tables())
+@pytest.mark.parametrize("table", list(_TABLES))
 def test_readme_names_every_key_of_every_scenario_table(table: str) -> None:
     """The README's scenario table is where users look a key up: none is left out of its row."""
-    import re
-
-    from conftest import ROOT
-    from stctv_bullet.scenario import _table_keys
-
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     rows = [line for line in readme.splitlines() if line.startswith(f"| `[{table}]` |")]
     assert len(rows) == 1, f"the README's scenario table has no single row for [{table}]"
     named = set(re.findall(r"`([a-z_0-9]+)(?: = [^`]*)?`", rows[0]))
     missing = sorted(set(_table_keys(table)) - named)
     assert not missing, f"the README's [{table}] row leaves out {', '.join(missing)}"
+    # ... and names no key the table does not have (a renamed or removed one)
+    unknown = sorted(named - set(_table_keys(table)))
+    assert not unknown, f"the README's [{table}] row names {', '.join(unknown)}, not keys"
 
 
 def test_readme_names_every_column_of_the_sweep_table() -> None:
-    from conftest import ROOT
-    from stctv_bullet.batch import METRIC_UNITS
-
     readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     start = readme.index("writes one CSV row per combination")
     sentence = readme[start:readme.index("first line)", start)]
     missing = [name for name in METRIC_UNITS if f"`{name}`" not in sentence]
     assert not missing, f"the README's sweep section leaves out {', '.join(missing)}"
+    # in the table's order
+    assert sorted(METRIC_UNITS, key=lambda name: sentence.index(f"`{name}`")) == \
+        list(METRIC_UNITS)

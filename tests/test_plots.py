@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import pytest
 
 from conftest import analytic_run
 from stctv_bullet.plots import boundary_layer_label, s_axis_limit
@@ -25,23 +26,31 @@ def test_a_layer_off_scale_names_when_and_how_far() -> None:
     phi = np.array([0.0, 1.0, 1.5, 40.0])
     label = boundary_layer_label(t, s, phi, s_axis_limit(s))
     assert label == ("+-Phi (boundary layer); off scale from 0.2 s, up to 40 m/s:"
-                     " S inside it, S' = -lam S")
+                     " S inside it, where the law asks S' = -lam S")
+    # ... only where the controller set the torque: a run it never drove has no such law
+    assert boundary_layer_label(t, s, phi, 1.3, active=np.zeros(4)) == \
+        "+-Phi (boundary layer); off scale from 0.2 s, up to 40 m/s"
+    assert boundary_layer_label(t, s, phi, 1.3, active=np.array([0, 0, 1, 0])).endswith(
+        "S' = -lam S")
     # Where S is outside the layer the law is not S' = -lam S, and the label does not say so.
     s_outside = np.array([0.0, 0.5, -1.0, 41.0])
     label = boundary_layer_label(t, s_outside, phi, 1.3)
     assert label == "+-Phi (boundary layer); off scale from 0.2 s, up to 40 m/s"
 
 
-def test_the_acceleration_run_layer_tends_to_eta_over_lam() -> None:
-    """Phi' = eta - lam Phi from phi0 = 0: the label's largest Phi is just under eta / lam."""
-    result = analytic_run("accel_frozen_snow", False)
+@pytest.mark.parametrize("name, controlled", [("accel_frozen_snow", True),
+                                              ("accel_frozen_snow_no_tc", False)])
+def test_the_acceleration_run_layer_tends_to_eta_over_lam(name: str, controlled: bool) -> None:
+    """Phi' = eta - lam Phi from phi0 = 0: the label's largest Phi is just under eta / lam; the
+    law's line is there only when the controller drove the run."""
+    result = analytic_run(name, False)
     columns = result.trajectory.as_dict()
     controller = result.scenario.controller
     label = boundary_layer_label(columns["t"], columns["s"], columns["phi"],
-                                 s_axis_limit(columns["s"]))
+                                 s_axis_limit(columns["s"]), columns["tc_active"])
     match = re.search(r"up to ([0-9.e+]+) m/s", label)
     assert match is not None, label
     asymptote = controller.eta / controller.lam
     largest = float(match.group(1))
     assert 0.999 * asymptote <= largest <= asymptote
-    assert label.endswith("S' = -lam S")  # the loop sits inside its layer once it has grown
+    assert label.endswith("S' = -lam S") == controlled

@@ -86,7 +86,7 @@ def test_the_estimator_near_rest() -> None:
     def error_rms(result, since: float = 2.0) -> float:
         cols = result.trajectory.as_dict()
         late = cols["t"] > since
-        return float(np.std((cols["traction_est"] - cols["traction"])[late]))
+        return float(np.sqrt(np.mean((cols["traction_est"] - cols["traction"])[late] ** 2)))
 
     creeping, moving = estimator_run("model", False, 0.5), estimator_run("acceleration", False, 0.5)
     cols = creeping.trajectory.as_dict()
@@ -103,6 +103,12 @@ def test_the_estimator_near_rest() -> None:
          f"{error_rms(moving) / 1e3:.2f} kN | {creeping.summary()['final_speed']:.2f} / "
          f"{moving.summary()['final_speed']:.2f} m/s |")
     says(f"M sigma_a = {peak.vehicle.mass * peak.sensors.accel_noise:.0f} N")
+    ideal = {f"{estimator_run(name, True).summary()['final_speed']:.1f}"
+             for name in ("model", "acceleration")}
+    assert len(ideal) == 1
+    says(f"With ideal sensors both reach {ideal.pop()} m/s in 5 s")
+    count = 2.0 * np.pi * peak.vehicle.r / peak.sensors.encoder_counts
+    says(f"one encoder count is {count * 1e3:.2f} mm of track")
     from_rest = estimator_run("model", False)
     says(f"| rest | (the vehicle stops) | | {from_rest.summary()['final_speed']:.2f} / "
          f"{estimator_run('acceleration', False).summary()['final_speed']:.2f} m/s |")
@@ -130,3 +136,43 @@ def test_the_estimator_near_rest() -> None:
         stops.add(f"{summary['stop_distance']:.2f}")
     assert len(stops) == 1
     says(f"the anti-lock stop takes {stops.pop()} m with either estimate")
+
+
+@pytest.mark.bullet
+def test_the_model_estimate_on_the_multibody() -> None:
+    from conftest import estimator_start
+
+    for terrain in ("frozen_snow", "snow_literature"):
+        for k, estimator in enumerate(("model", "acceleration")):
+            paper = estimator_start(estimator, "analytic", terrain)
+            multibody = estimator_start(estimator, "bullet", terrain)
+            cols = multibody.trajectory.as_dict()
+            error = np.sqrt(np.mean((cols["traction_est"] - cols["traction"]) ** 2))
+            lag = np.sqrt(np.mean(
+                (cols["slip"] - 0.5 * (cols["slip_state_left"] + cols["slip_state_right"])) ** 2))
+            first = f"`{terrain}` " if k == 0 else ""
+            says(f"| {first}| {estimator} | {paper.summary()['final_speed']:.2f} / "
+                 f"{multibody.summary()['final_speed']:.2f} m/s | {error / 1e3:.1f} kN | "
+                 f"{lag:.3f} |")
+
+
+@pytest.mark.bullet
+def test_braking_with_the_model_estimate_on_the_multibody() -> None:
+    from stctv_bullet.runner import run_scenario
+
+    scenario = shipped("brake_frozen_snow", False)
+    model = run_scenario(replace(scenario, controller=replace(scenario.controller,
+                                                              estimator="model")), "bullet")
+    accel = bullet_run("brake_frozen_snow", False)
+    assert accel.scenario.controller.estimator == "acceleration"
+    says(f"on the multibody {model.summary()['stop_distance']:.2f} m with the model estimate "
+         f"against {accel.summary()['stop_distance']:.2f} m")
+
+
+def test_the_terrain_table(tmp_path) -> None:
+    from stctv_bullet.cli import main
+
+    assert main(["terrain", "--out", str(tmp_path)]) == 0
+    rows = (tmp_path / "terrain.csv").read_text().splitlines()[1:]
+    assert rows[0].startswith("-1.0,") and rows[-1].startswith("1.0,")
+    says(f"{len(rows)} rows of `slip` (-) from -1 to 1")

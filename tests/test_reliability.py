@@ -33,9 +33,10 @@ def _start(out: Path, duration: float) -> subprocess.Popen:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-# SIGTERM takes the same path as SIGINT but for its number: it runs with the slow tests.
+# SIGINT arrives as KeyboardInterrupt, SIGTERM through the handler main() installs: the
+# default command takes SIGTERM on a run and SIGINT on a sweep, the slow tests the other two.
 @pytest.mark.parametrize("sig, status", [
-    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow), (signal.SIGINT, 130)])
+    (signal.SIGTERM, 143), pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)])
 def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: int,
                                                           status: int) -> None:
     out = tmp_path / "run"
