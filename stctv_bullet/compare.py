@@ -11,7 +11,6 @@ import numpy as np
 from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .params import Scenario
-from .plots import plot_comparison
 from .results import METRIC_UNITS, atomic_write_text, json_text, rms_and_max
 from .terrain import TerrainModel, peak_slip, slip_ratio, tractive_force
 
@@ -218,6 +217,8 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
         document = comparison_document(results)
     json_path, png_path = (out_dir / name for name in COMPARISON_FILES)
     atomic_write_text(json_path, json_text(document))
+    from .plots import plot_comparison  # matplotlib: imported by the commands that draw
+
     plot_comparison({e: r.trajectory.as_dict() for e, r in results.items()}, png_path,
                     f"{scenario.name}: {' vs '.join(engines)}", reference.slip_target)
     return [json_path, png_path]

@@ -19,7 +19,6 @@ from . import __version__
 from .loop import RunResult, run_closed_loop
 from .params import Scenario
 from .plants.base import Plant
-from .plots import plot_run
 from .results import COLUMN_DESCRIPTIONS, METRIC_UNITS, SETTLING_BAND, atomic_write_text, json_text
 from .terrain import peak_slip
 
@@ -201,6 +200,9 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True) -> list
     atomic_write_text(summary_path, json_text(summary_document(result)))
     written.append(summary_path)
     if plot and len(result.trajectory):
+        # matplotlib takes ~0.8 s to import here: only the commands that draw pay for it.
+        from .plots import plot_run
+
         peak = peak_slip(scenario.vehicle, scenario.terrain)
         sign = -1.0 if scenario.braking else 1.0
         plot_run(result.trajectory.as_dict(), plot_path,

@@ -771,3 +771,13 @@ def test_sweep_notes_how_many_runs_the_model_estimate_concerns(tmp_path: Path, c
                  "--set", "scenario.duration=0.05", "--out", str(tmp_path / "s.csv")]) == 0
     notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
     assert len(notes) == 1 and ": 1 of 2 runs: " in notes[0]
+
+
+def test_commands_that_draw_nothing_do_not_import_matplotlib() -> None:
+    """matplotlib's import is ~0.8 s of a process here: list, sweep and bench start without it,
+    as a sweep's summary or a list needs no figure."""
+    code = ("import sys, stctv_bullet.cli, stctv_bullet.runner, stctv_bullet.compare, "
+            "stctv_bullet.batch; print('matplotlib' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, timeout=120)
+    assert proc.stdout.strip() == "False"
