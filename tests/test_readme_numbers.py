@@ -176,3 +176,15 @@ def test_the_terrain_table(tmp_path) -> None:
     rows = (tmp_path / "terrain.csv").read_text().splitlines()[1:]
     assert rows[0].startswith("-1.0,") and rows[-1].startswith("1.0,")
     says(f"{len(rows)} rows of `slip` (-) from -1 to 1")
+
+
+def test_the_substeps_at_rest() -> None:
+    from stctv_bullet.params import TERRAIN_PRESETS, VEHICLE_PRESETS
+    from stctv_bullet.plants.analytic import substeps_at_rest
+
+    vehicle = VEHICLE_PRESETS["m113"]
+    frozen, stiff = (substeps_at_rest(vehicle, TERRAIN_PRESETS[name], 0.001)
+                     for name in ("frozen_snow", "snow_literature"))
+    says(f"into substeps ({frozen:.0f} on frozen snow, {stiff:.0f} on `snow_literature`)")
+    per_second = [f"{1000 * n:,.0f}".replace(",", " ") for n in (frozen, stiff)]
+    says(f"the M113 needs {per_second[0]} on frozen snow, {per_second[1]} on `snow_literature`")
