@@ -63,3 +63,14 @@ def test_readme_names_every_column_of_the_sweep_table() -> None:
     # in the table's order
     assert sorted(METRIC_UNITS, key=lambda name: sentence.index(f"`{name}`")) == \
         list(METRIC_UNITS)
+
+
+def test_the_readme_contents_link_every_section() -> None:
+    """Each `## ` heading is in the contents line, each link there finds its heading (GitHub's
+    anchors: lower case, punctuation dropped, spaces as hyphens)."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    start = readme.index("Contents: ")
+    links = re.findall(r"\]\(#([^)]+)\)", readme[start:readme.index("\n\n", start)])
+    headings = [line[3:] for line in readme.splitlines() if line.startswith("## ")]
+    anchors = [re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in headings]
+    assert links == anchors
