@@ -49,9 +49,9 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
     Near rest H(i_meas) turns the speed sensors' noise and the encoder's first silent ticks
     into traction errors of the size of the peak traction: on ``accel_frozen_snow`` a start
     from rest stalls and one from 0.5 m/s creeps at 0.75 m/s, where the acceleration estimate
-    reaches 13.8 and 14.3 m/s. On the multibody the track's shear lags the slip over the relaxation
-    length, which H(i) leaves out: its error during the start is 8-13 times the acceleration
-    estimate's (both tested). Braking from speed is not affected.
+    reaches 13.8 and 14.3 m/s. On the multibody the track's shear lags the slip over the
+    relaxation length, which H(i) leaves out: its error during the start is 8-13 times the
+    acceleration estimate's (both tested). Braking from speed is not affected.
     """
     controller = scenario.controller
     if not (controller.enabled and controller.estimator == "model"
