@@ -102,23 +102,17 @@ def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
         raise CliError(_blame_set(err, overrides)) from None
 
 
-def _caution(scenario: Scenario, engines: Sequence[str],
-             runs: Sequence[Scenario] | None = None) -> None:
-    """Print, on stderr, what the scenario's settings are known to do on ``engines`` that its
-    user may not expect (one line, prefixed ``note:``); the run goes on. With ``runs`` (a
-    sweep's), the note counts the runs it concerns."""
+def _caution(runs: Sequence[Scenario], engines: Sequence[str]) -> None:
+    """Print, on stderr, what the runs' settings are known to do on ``engines`` that their
+    user may not expect (one line, prefixed ``note:``, counting the runs it concerns when
+    there are several); the command goes on."""
     from .estimators import estimator_caution
 
-    if runs is None:
-        note = estimator_caution(scenario, engines)
-        if note is not None:
-            print(f"note: {scenario.source}: {note}", file=sys.stderr)
-        return
     notes = [note for note in (estimator_caution(run, engines) for run in runs)
              if note is not None]
     if notes:
-        print(f"note: {scenario.source}: {len(notes)} of {len(runs)} runs: {notes[0]}",
-              file=sys.stderr)
+        count = f"{len(notes)} of {len(runs)} runs: " if len(runs) > 1 else ""
+        print(f"note: {runs[0].source}: {count}{notes[0]}", file=sys.stderr)
 
 
 def _blame_set(err: Exception, texts: Sequence[str]) -> str:
@@ -217,7 +211,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         prepare_output_dir(out, RUN_FILES)
     except OutputError as err:
         raise CliError(str(err)) from None
-    _caution(scenario, [args.engine])
+    _caution([scenario], [args.engine])
     result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
     for path in write_run(result, out):
         print(f"wrote {path}")
@@ -238,7 +232,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         prepare_output_dir(out, files)
     except OutputError as err:
         raise CliError(str(err)) from None
-    _caution(scenario, ENGINES)
+    _caution([scenario], ENGINES)
     results = {}
     for engine in ENGINES:
         results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
@@ -409,7 +403,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         prepare_output_dir(out.parent, [out.name])
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set)) from None
-    _caution(scenarios[0], [args.engine], scenarios)
+    _caution(scenarios, [args.engine])
     if args.engine == "analytic":
         # Simulated seconds of the batch (all parameter sets advance together).
         bar, progress = progress_bar(f"sweep {name}", None,

@@ -250,7 +250,7 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
         estimate = m.get("load_transfer_estimate") or {}
         for key, values in m["metrics"].items():
             label, unit = _METRIC_LABELS[key], METRIC_UNITS[key]
-            rel, difference = values["relative_diff"], values.get("difference")
+            rel, difference = values["relative_diff"], values["difference"]
             if key in ABSOLUTE_DIFFERENCE:
                 # a slip to four decimals, a time to three significant digits with its unit
                 shown = "" if difference is None else (

@@ -7,6 +7,7 @@ from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
 from hypothesis import settings
 
 from stctv_bullet.loop import RunResult, run_closed_loop
@@ -69,6 +70,22 @@ def estimator_start(estimator: str, engine: str, terrain: str) -> RunResult:
         run=replace(scenario.run, duration=1.5),
         controller=replace(scenario.controller, estimator=estimator, slip_target="peak"))
     return run_scenario(scenario, engine)
+
+
+def estimate_error_rms(result: RunResult, since: float = -1.0) -> float:
+    """RMS of the controller's traction estimate less the true traction (N), over the rows
+    after ``since`` (s; all rows by default)."""
+    cols = result.trajectory.as_dict()
+    error = (cols["traction_est"] - cols["traction"])[cols["t"] > since]
+    return float(np.sqrt(np.mean(error ** 2)))
+
+
+def shear_lag_rms(result: RunResult) -> float:
+    """RMS of the kinematic slip less the mean of the multibody's two shear slips (-): what the
+    track's relaxation length holds back."""
+    cols = result.trajectory.as_dict()
+    shear = 0.5 * (cols["slip_state_left"] + cols["slip_state_right"])
+    return float(np.sqrt(np.mean((cols["slip"] - shear) ** 2)))
 
 
 @lru_cache(maxsize=None)

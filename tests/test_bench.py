@@ -3,6 +3,7 @@ asserted, these machines are noisy)."""
 
 from __future__ import annotations
 
+import platform
 from dataclasses import replace
 
 import pybullet
@@ -31,8 +32,6 @@ def test_the_machine_names_its_processor(tmp_path, monkeypatch) -> None:
                        "processor\t: 1\nmodel name\t: AMD EPYC\n")
     assert cpu_model(cpuinfo) == "AMD EPYC"
     # No /proc, or no model name in it: the platform's word.
-    import platform
-
     monkeypatch.setattr(platform, "processor", lambda: "the platform's word")
     assert cpu_model(tmp_path / "missing") == "the platform's word"
     cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\n")

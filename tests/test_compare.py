@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SHIPPED, analytic_run, bullet_run, shipped
+from conftest import (SHIPPED, analytic_run, bullet_run, estimate_error_rms, estimator_start,
+                      shear_lag_rms, shipped)
 from stctv_bullet.cli import main
 from stctv_bullet.compare import compare_metrics, difference_breakdown
 from stctv_bullet.runner import run_scenario
@@ -243,11 +244,6 @@ def test_a_stopped_runs_final_speed_has_no_relative_difference() -> None:
     assert metrics["stop_distance"]["relative_diff"] is not None
 
 
-def _estimate_error(result) -> float:
-    cols = result.trajectory.as_dict()
-    return float(np.sqrt(np.mean((cols["traction_est"] - cols["traction"]) ** 2)))
-
-
 @pytest.mark.parametrize("terrain", ["frozen_snow", "snow_literature"])
 def test_the_model_estimate_ignores_the_multibodys_shear_lag(terrain: str) -> None:
     """H(i_meas) assumes the traction follows the slip at once, as on the paper's model. On the
@@ -255,16 +251,12 @@ def test_the_model_estimate_ignores_the_multibodys_shear_lag(terrain: str) -> No
     shear slip trails the kinematic slip the sensors give, and the model estimate misses the
     traction by 8-13 times what the acceleration estimate does: the start falls behind (README,
     "The estimator near rest"). With ideal sensors, over the first 1.5 s."""
-    from conftest import estimator_start
-
     model = estimator_start("model", "bullet", terrain)
     accel = estimator_start("acceleration", "bullet", terrain)
     paper = estimator_start("model", "analytic", terrain)
-    assert _estimate_error(paper) < 1.0  # H(i) is the paper's plant's own law: exact
-    assert _estimate_error(model) > 5.0 * _estimate_error(accel)
-    cols = model.trajectory.as_dict()
-    shear = 0.5 * (cols["slip_state_left"] + cols["slip_state_right"])
-    assert np.sqrt(np.mean((cols["slip"] - shear) ** 2)) > 0.1  # the lag the estimate ignores
+    assert estimate_error_rms(paper) < 1.0  # H(i) is the paper's plant's own law: exact
+    assert estimate_error_rms(model) > 5.0 * estimate_error_rms(accel)
+    assert shear_lag_rms(model) > 0.1  # the lag the estimate ignores
     speed = {name: run.summary()["final_speed"] for name, run in
              (("model", model), ("accel", accel), ("paper", paper))}
     assert speed["accel"] == pytest.approx(speed["paper"], rel=0.05)

@@ -12,7 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import ROOT, analytic_run, bullet_run, estimator_run, shipped
+from conftest import (ROOT, analytic_run, bullet_run, estimate_error_rms, estimator_run,
+                      estimator_start, shear_lag_rms, shipped)
 from stctv_bullet.loop import run_closed_loop
 from stctv_bullet.plants.analytic import AnalyticPlant
 
@@ -83,31 +84,28 @@ def test_the_multibody_with_and_without_traction_control() -> None:
 
 
 def test_the_estimator_near_rest() -> None:
-    def error_rms(result, since: float = 2.0) -> float:
-        cols = result.trajectory.as_dict()
-        late = cols["t"] > since
-        return float(np.sqrt(np.mean((cols["traction_est"] - cols["traction"])[late] ** 2)))
-
     creeping, moving = estimator_run("model", False, 0.5), estimator_run("acceleration", False, 0.5)
+    creeping_error, moving_error = (estimate_error_rms(run, since=2.0)
+                                    for run in (creeping, moving))
     cols = creeping.trajectory.as_dict()
     late = cols["t"] > 2.0
     slip_noise = float(np.std((cols["slip_meas"] - cols["slip"])[late]))
-    peak = estimator_run("acceleration", True).scenario
+    scenario = estimator_run("acceleration", True).scenario
     from stctv_bullet.terrain import TerrainModel, peak_slip
 
-    peak_force = TerrainModel(peak.vehicle, peak.terrain).traction(
-        peak_slip(peak.vehicle, peak.terrain))
-    says(f"| 0.5 m/s | {error_rms(creeping) / 1e3:.1f} kN "
-         f"({100 * error_rms(creeping) / peak_force:.0f} % of the {peak_force / 1e3:.0f} kN peak; slip "
+    peak_force = TerrainModel(scenario.vehicle, scenario.terrain).traction(
+        peak_slip(scenario.vehicle, scenario.terrain))
+    says(f"| 0.5 m/s | {creeping_error / 1e3:.1f} kN "
+         f"({100 * creeping_error / peak_force:.0f} % of the {peak_force / 1e3:.0f} kN peak; slip "
          f"noise {slip_noise:.3f} at {cols['va'][late].mean():.2f} m/s) | "
-         f"{error_rms(moving) / 1e3:.2f} kN | {creeping.summary()['final_speed']:.2f} / "
+         f"{moving_error / 1e3:.2f} kN | {creeping.summary()['final_speed']:.2f} / "
          f"{moving.summary()['final_speed']:.2f} m/s |")
-    says(f"M sigma_a = {peak.vehicle.mass * peak.sensors.accel_noise:.0f} N")
+    says(f"M sigma_a = {scenario.vehicle.mass * scenario.sensors.accel_noise:.0f} N")
     ideal = {f"{estimator_run(name, True).summary()['final_speed']:.1f}"
              for name in ("model", "acceleration")}
     assert len(ideal) == 1
     says(f"With ideal sensors both reach {ideal.pop()} m/s in 5 s")
-    count = 2.0 * np.pi * peak.vehicle.r / peak.sensors.encoder_counts
+    count = 2.0 * np.pi * scenario.vehicle.r / scenario.sensors.encoder_counts
     says(f"one encoder count is {count * 1e3:.2f} mm of track")
     from_rest = estimator_run("model", False)
     says(f"| rest | (the vehicle stops) | | {from_rest.summary()['final_speed']:.2f} / "
@@ -127,29 +125,23 @@ def test_the_estimator_near_rest() -> None:
     says(f"at lam = 64/s the vehicle still stalls from rest, at 128/s it creeps to {crept:.1f} m/s")
     says(f"A start from 1 m/s or more reaches the target "
          f"({estimator_run('model', False, 1.0).summary()['final_speed']:.2f} m/s)")
-    stops = set()
-    for estimator in ("model", "acceleration"):
-        scenario = shipped("brake_frozen_snow", False)
-        scenario = replace(scenario,
-                           controller=replace(scenario.controller, estimator=estimator))
-        summary = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").summary()
-        stops.add(f"{summary['stop_distance']:.2f}")
+    braking = shipped("brake_frozen_snow", False)
+    braking = replace(braking, controller=replace(braking.controller, estimator="model"))
+    model_stop = run_closed_loop(braking, AnalyticPlant(braking), "analytic").summary()
+    accel = analytic_run("brake_frozen_snow", False)  # the shipped acceleration estimate
+    assert accel.scenario.controller.estimator == "acceleration"
+    stops = {f"{summary['stop_distance']:.2f}" for summary in (model_stop, accel.summary())}
     assert len(stops) == 1
     says(f"the anti-lock stop takes {stops.pop()} m with either estimate")
 
 
 @pytest.mark.bullet
 def test_the_model_estimate_on_the_multibody() -> None:
-    from conftest import estimator_start
-
     for terrain in ("frozen_snow", "snow_literature"):
         for k, estimator in enumerate(("model", "acceleration")):
             paper = estimator_start(estimator, "analytic", terrain)
             multibody = estimator_start(estimator, "bullet", terrain)
-            cols = multibody.trajectory.as_dict()
-            error = np.sqrt(np.mean((cols["traction_est"] - cols["traction"]) ** 2))
-            lag = np.sqrt(np.mean(
-                (cols["slip"] - 0.5 * (cols["slip_state_left"] + cols["slip_state_right"])) ** 2))
+            error, lag = estimate_error_rms(multibody), shear_lag_rms(multibody)
             first = f"`{terrain}` " if k == 0 else ""
             says(f"| {first}| {estimator} | {paper.summary()['final_speed']:.2f} / "
                  f"{multibody.summary()['final_speed']:.2f} m/s | {error / 1e3:.1f} kN | "

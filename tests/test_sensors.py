@@ -216,7 +216,9 @@ def test_the_model_estimator_amplifies_speed_noise_near_rest_and_stalls_a_start(
     late = creeping["t"] > 2.0
     model_noise = np.std((creeping["traction_est"] - creeping["traction"])[late])
     accel_noise = np.std((accelerating["traction_est"] - accelerating["traction"])[late])
-    assert accel_noise == pytest.approx(mass * sensors.accel_noise, rel=0.1)
+    # a standard deviation over 3 000 draws is within ~1.3 % of sigma (1 / sqrt(2 n)); the
+    # offset estimate and R(va) add less (measured 575 N against 567 N)
+    assert accel_noise == pytest.approx(mass * sensors.accel_noise, rel=0.04)
     assert model_noise > 10.0 * accel_noise
     assert np.max(creeping["va"]) < 1.0
     assert accelerating["va"][-1] > 13.0
