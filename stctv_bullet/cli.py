@@ -13,7 +13,7 @@ import signal
 import sys
 import tomllib
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 import numpy as np
 
@@ -92,7 +92,12 @@ def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
     from .scenario import ScenarioError, apply_overrides, read_scenario_dict, scenario_from_dict
 
     path = find_scenario_file(name)
-    assignments = dict(parse_assignment(text) for text in overrides)
+    assignments: dict[str, Any] = {}
+    for text in overrides:
+        key, value = parse_assignment(text)
+        if key in assignments:  # one of the two would be dropped without a word
+            raise CliError(f"--set {key} given twice; give it once")
+        assignments[key] = value
     try:
         data = read_scenario_dict(path)
         if assignments:
@@ -200,6 +205,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .runner import RUN_FILES, OutputError, prepare_output_dir, run_scenario, write_run
 
     scenario = load(args.scenario, args.set)
+    if args.engine != "bullet":
+        for text in args.set:
+            key = _split_assignment(text, "")[0]
+            if key.partition(".")[0] == "bullet":  # as sweep: it would change nothing
+                raise CliError(f"--set {key}: this run uses the {args.engine} engine, which no "
+                               "[bullet] setting changes; allowed: keys of the other tables "
+                               "(or --engine bullet)")
     if args.gui:
         if args.engine != "bullet":
             raise CliError("--gui opens the PyBullet window: it needs --engine bullet")
@@ -283,7 +295,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
             label = f"{label} ({k + 1})"
         runs[label] = columns
     try:
-        prepare_output_dir(out.parent)
+        prepare_output_dir(out.parent, [out.name])
     except OutputError as err:
         raise CliError(str(err)) from None
     title = args.title or " vs ".join(runs)
@@ -351,10 +363,34 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def parse_sweep_assignment(text: str) -> tuple[str, list[Any]]:
-    """``table.key=v1,v2,...`` -> (``"table.key"``, [v1, v2, ...]), each value read as TOML."""
+    """``table.key=v1,v2,...`` -> (``"table.key"``, [v1, v2, ...]), each value read as TOML.
+
+    The values are split at the commas outside brackets and quotes, so that an array (a
+    sensor position ``[x, y, z]``) or a quoted string with a comma is one value.
+    """
     key, values = _split_assignment(text, "table.key=v1,v2,..., e.g. controller.lam=4,8,16",
                                    need_value=True)
-    return key, [parse_value(v.strip()) for v in values.split(",")]
+    return key, [parse_value(v.strip()) for v in _top_level_items(values)]
+
+
+def _top_level_items(text: str) -> list[str]:
+    """``text`` split at its commas outside ``[...]`` and quotes."""
+    items, depth, quote, start = [], 0, "", 0
+    for at, char in enumerate(text):
+        if quote:
+            if char == quote:
+                quote = ""
+        elif char in "\"'":
+            quote = char
+        elif char == "[":
+            depth += 1
+        elif char == "]":
+            depth -= 1
+        elif char == "," and depth == 0:
+            items.append(text[start:at])
+            start = at + 1
+    items.append(text[start:])
+    return items
 
 
 def parse_sweep_grid(texts: Sequence[str]) -> dict[str, list[Any]]:
@@ -458,11 +494,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, as every other error of the command.
+
+    argparse prints the usage before the message; the line names the command's ``--help``
+    instead. Subcommands' parsers are of this class too (``add_subparsers`` takes the class of
+    its parser).
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the command line."""
     from .runner import ENGINES
 
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="stctv-bullet",
         description="STCTV traction control of a tracked vehicle on frozen snow: "
                     "the paper's model and a PyBullet multibody.")
@@ -546,7 +594,10 @@ def _send_stdout_to_devnull() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as done:  # --help (0) or a usage error (2): a status like any other
+        return done.code if isinstance(done.code, int) else EXIT_BAD_INPUT
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         status = args.func(args)

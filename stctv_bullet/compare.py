@@ -244,8 +244,8 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
     for name, m in document["comparisons"].items():
         other = name.removesuffix(f"_vs_{reference}")
         status = document["status"]
-        lines.append(f"{document['scenario']}: {other} ({status[other]}) against {reference} "
-                     f"({status[reference]})")
+        lines.append(f"{document['scenario']}: {reference} ({status[reference]}) and {other} "
+                     f"({status[other]}); difference: {other} against {reference}")
         lines.append(f"  {'metric':<20} {reference:>10} {other:>10} {'difference':>10}")
         estimate = m.get("load_transfer_estimate") or {}
         for key, values in m["metrics"].items():
@@ -260,8 +260,8 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
             row = (f"  {label + ' (' + unit + ')':<20} {_cell(values[reference]):>10} "
                    f"{_cell(values[other]):>10} {shown:>10}")
             if key == estimate.get("metric") and estimate.get("expected_relative_diff") is not None:
-                row += (f"   quasi-static load transfer expects "
-                        f"{100 * estimate['expected_relative_diff']:+.2f} %")
+                row += (f"   load transfer expects {100 * estimate['expected_relative_diff']:+.2f} %"
+                        " (quasi-static estimate)")
             lines.append(row)
         breakdown = m.get("difference_breakdown")
         if breakdown is not None:
@@ -272,7 +272,8 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
                 parts.append(f"after the first stop {100 * rel['after_common_time']:+.2f} %")
             parts.append(f"residual {100 * rel['residual']:+.2f} %")
             label = _METRIC_LABELS[breakdown["metric"]]
-            lines.append(f"  {label} difference by the force it comes from: {', '.join(parts)}")
+            lines.append(f"  {label} difference by the force it comes from (measured): "
+                         f"{', '.join(parts)}")
         slip = m["slip_mean_abs_diff_after_1s"]
         lines.append(f"  slip: mean |difference| after {SLIP_COMPARISON_START:g} s "
                      f"{_cell(slip)}, rms {_cell(m['slip_rms_diff'])}; "

@@ -59,7 +59,7 @@ COLUMN_DESCRIPTIONS: dict[str, str] = {
     "accel": "true longitudinal specific force at the accelerometer",
     "accel_est": "controller's estimate of the vehicle acceleration (x1dot)",
     "distance": "distance travelled",
-    "tc_active": "1 when the traction controller set the torque, 0 when the driver's demand did",
+    "tc_active": "1.0 when the traction controller set the torque, 0.0 when the driver's demand did",
 }
 
 #: The summary metrics of a run, in the sweep CSV's column order, with their units.

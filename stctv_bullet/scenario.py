@@ -852,7 +852,7 @@ def _check_time_base(run: RunParams, source: str) -> None:
     if whole < 1 or abs(steps - whole) > STEP_TOLERANCE * whole:
         raise ScenarioError(
             source,
-            f"{run.control_rate:g} Hz gives a control period 1/control_rate of {steps:.6g} "
+            f"{run.control_rate:.12g} Hz gives a control period 1/control_rate of {steps:.9g} "
             f"physics steps of dt = {run.dt:g} s; allowed: a whole number of steps, at least "
             f"one{_nearby_rates(steps, run.dt)}",
             "scenario",
@@ -883,7 +883,8 @@ def _nearby_rates(steps: float, dt: float) -> str:
     if not math.isfinite(steps):
         return ""
     counts = sorted({max(1, math.floor(steps)), max(1, math.ceil(steps))})
-    return ", e.g. " + " or ".join(f"{1.0 / (n * dt):g} Hz" for n in counts)
+    # Twelve digits: a rate quoted to :g's six would itself miss a whole number of steps.
+    return ", e.g. " + " or ".join(f"{1.0 / (n * dt):.12g} Hz" for n in counts)
 
 
 # --------------------------------------------------------------------------------------------

@@ -94,6 +94,15 @@ def test_list(capsys) -> None:
         (["run", "accel_frozen_snow", "--set", "eta=8000"], ["'eta=8000'", "table.key=value"]),
         (["run", "--gui", "--engine", "analytic"], ["--gui", "--engine bullet"]),
         (["terrain", "mud"], ["mud", "frozen_snow"]),
+        # a key given twice: one of the two values would be dropped without a word
+        (["run", "--set", "controller.lam=4", "--set", "controller.lam=16"],
+         ["controller.lam given twice"]),
+        # as sweep: no [bullet] setting changes the analytic engine
+        (["run", "--engine", "analytic", "--set", "bullet.solver_iterations=20"],
+         ["bullet.solver_iterations", "analytic engine", "--engine bullet"]),
+        # argparse's own errors are one line too, naming the command's --help
+        (["run", "--engine", "foo"], ["stctv-bullet run", "invalid choice: 'foo'",
+                                      "stctv-bullet run --help"]),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], words: list[str], tmp_path: Path,
@@ -102,6 +111,35 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], words: list[str], tmp
     assert main([*args, "--out", str(out)] if args[0] == "run" else args) == 2
     assert_one_error_line(capsys.readouterr().err, *words)
     assert not out.exists()  # nothing written
+
+
+def test_a_commands_own_usage_errors_are_one_line(capsys) -> None:
+    assert main(["frob"]) == 2
+    assert_one_error_line(capsys.readouterr().err, "invalid choice: 'frob'", "stctv-bullet --help")
+
+
+def test_sweep_values_split_at_top_level_commas_only() -> None:
+    """An array (a sensor position) or a quoted string with a comma is one swept value."""
+    from stctv_bullet.cli import parse_sweep_assignment
+
+    assert parse_sweep_assignment("bullet.speed_sensor_position=[0, 0, 1],[1,0,1]") == (
+        "bullet.speed_sensor_position", [[0, 0, 1], [1, 0, 1]])
+    assert parse_sweep_assignment('scenario.description="a, b", "c"') == (
+        "scenario.description", ["a, b", "c"])
+    assert parse_sweep_assignment("controller.lam=4,8,16") == ("controller.lam", [4, 8, 16])
+
+
+def test_plot_names_the_file_it_could_not_write(tmp_path: Path, capsys) -> None:
+    run = tmp_path / "run"
+    assert main(["run", "--engine", "analytic", "--set", "scenario.duration=0.1",
+                 "--out", str(run)]) == 0
+    capsys.readouterr()
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main(["plot", str(run), "--out", str(blocker / "x.png")]) == 2
+    assert_one_error_line(capsys.readouterr().err,
+                          f"{blocker}: is a file, where a folder is needed to write "
+                          f"{blocker / 'x.png'}")
 
 
 def test_unwritable_output_folder_fails_before_running(tmp_path: Path, capsys) -> None:

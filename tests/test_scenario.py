@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 import tomllib
 import typing
 from pathlib import Path
@@ -247,7 +248,7 @@ ERROR_CASES = [
      "scenario.duration", ["duration >= dt"]),
     ("rate-zero", "[scenario]\ncontrol_rate = 0\n", "scenario.control_rate", ["> 0"]),
     ("rate-not-whole", "[scenario]\ncontrol_rate = 300\n",
-     "scenario.control_rate", ["whole number of steps", "333.333 Hz or 250 Hz"]),
+     "scenario.control_rate", ["whole number of steps", "333.333333333 Hz or 250 Hz"]),
     ("rate-below-step", "[scenario]\ncontrol_rate = 2000\n",
      "scenario.control_rate", ["at least one", "1000 Hz"]),
     ("rate-period-long", "[scenario]\nduration = 0.5\ncontrol_rate = 1\n",
@@ -398,6 +399,19 @@ def test_error_message(tmp_path, text, key, words):
     assert (f"[{table}] {name}:" if name else f"[{table}]:") in message
     for word in words:
         assert word in message, (word, message)
+
+
+def test_the_control_rates_a_message_suggests_are_accepted(tmp_path):
+    """The suggested rates are quoted to enough digits to be whole numbers of steps."""
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, "[scenario]\ncontrol_rate = 333.333\n"))
+    message = str(info.value)
+    assert "333.333 Hz gives" in message
+    suggested = re.findall(r"([0-9.]+) Hz", message.split("e.g.")[1])
+    assert suggested == ["333.333333333", "250"]
+    for rate in suggested:
+        scenario = load_scenario(write(tmp_path, f"[scenario]\ncontrol_rate = {rate}\n"))
+        assert scenario.run.steps_per_tick in (3, 4)
 
 
 @pytest.mark.parametrize(
