@@ -303,6 +303,8 @@ class DriverParams:
 
 #: Pressure models of the PyBullet plant's track contact (:attr:`BulletParams.contact_pressure`).
 CONTACT_PRESSURES = ("wheel_loads", "uniform")
+#: Models of how the PyBullet plant's track shear follows the slip (:attr:`BulletParams.track_shear`).
+TRACK_SHEARS = ("relaxation", "history")
 
 
 @dataclass(frozen=True)
@@ -330,6 +332,12 @@ class BulletParams:
     #: lam = 8/s oscillated on the stiff snow_literature (8.7 m/s after 5 s against 13.75 on
     #: the paper's model; now 13.55).
     relaxation_length: float = 0.2
+    #: How the shear follows the slip: "relaxation" (a first-order slip state per side with
+    #: the relaxation length above and low-speed damping, :mod:`~stctv_bullet.plants.bullet.slip`)
+    #: or "history" (the shear displacement along the contact carried with the belt,
+    #: ``terrain.ShearHistory``: the brush model, no relaxation length; README, "The shear's
+    #: history").
+    track_shear: str = "relaxation"
     #: Speed (m/s) below which the transient slip gets extra damping, faded out as
     #: 0.5 (1 + cos(pi v / this)). The relaxation's own damping ratio grows as v / (2 sigma
     #: omega) ~ v / 8 m/s for the track mode (omega ~ 80 rad/s): about 0.5 at this speed.

@@ -39,6 +39,7 @@ from typing import Any
 from stctv_bullet.params import (
     CONTACT_PRESSURES,
     TERRAIN_PRESETS,
+    TRACK_SHEARS,
     VEHICLE_PRESETS,
     BulletParams,
     ControllerParams,
@@ -301,6 +302,7 @@ _RULES: dict[str, _Rule] = {
     "controller.torque_rate_max": _POSITIVE,
     "controller.estimator": _one_of(("acceleration", "model")),
     "bullet.contact_pressure": _one_of(CONTACT_PRESSURES),
+    "bullet.track_shear": _one_of(TRACK_SHEARS),
     "controller.brake_release_speed": _NON_NEGATIVE,
     "sensors.seed": _NON_NEGATIVE,
     "sensors.encoder_counts": _ENCODER_COUNTS,

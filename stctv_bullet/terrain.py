@@ -25,6 +25,7 @@ Vehicles*, ch. 2 (shear law, Bekker sinkage) and ch. 6 (internal resistance of t
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import Any, Callable, TypeVar
 
@@ -464,6 +465,22 @@ def _piece_force(sign: Number, scale: Number, piece_length: Number, normal_load:
     return sign * tau_max * track_width * piece_length * integral_change / du
 
 
+def _pieces(edges: list[float] | tuple[float, ...],
+            from_front: bool) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Piece bounds behind the front of the contact (m) as floats, and the pieces' lengths (m).
+
+    Raises
+    ------
+    ValueError
+        The bounds do not increase, or (``from_front``) do not start at the front, 0.
+    """
+    bounds = tuple(float(x) for x in edges)
+    if any(b <= a for a, b in itertools.pairwise(bounds)) or (from_front and bounds[0] != 0.0):
+        start = "start at 0 and " if from_front else ""
+        raise ValueError(f"piece edges must {start}increase, got {bounds}")
+    return bounds, tuple(b - a for a, b in itertools.pairwise(bounds))
+
+
 class TrackShear:
     """The shear law of :func:`piece_tractive_force` over a track's contact cut into pieces that
     follow one another, for one vehicle on one snow: the per-step fast path of the engine.
@@ -482,10 +499,7 @@ class TrackShear:
 
     def __init__(self, edges: list[float] | tuple[float, ...], track_width: float,
                  terrain: TerrainParams) -> None:
-        self.edges = tuple(float(x) for x in edges)
-        if any(b <= a for a, b in zip(self.edges, self.edges[1:])):
-            raise ValueError(f"piece edges must increase, got {self.edges}")
-        self.lengths = tuple(b - a for a, b in zip(self.edges, self.edges[1:]))
+        self.edges, self.lengths = _pieces(edges, from_front=False)
         # Equal pieces under equal loads have equal pressure: their forces telescope into one
         # piece over the whole contact (forces_and_uniform).
         self._equal_pieces = (max(self.lengths) - min(self.lengths)
@@ -553,6 +567,307 @@ class TrackShear:
                 for k, (load, length) in enumerate(zip(loads, self.lengths)) if load > 0.0)
         return out, uniform
 
+
+#: Markers of the shear history per shear modulus Kw of contact length (-): a numerical
+#: resolution, not physics. The trapezoidal rule over markers Kw / 16 apart misses the exact
+#: piece integral by 5e-4 of the shear at most (tests/test_terrain.py measures it).
+SHEAR_MARKERS_PER_KW = 16
+#: Fewest markers a piece of the contact is cut into (-), however soft the snow.
+SHEAR_MARKERS_MIN = 40
+
+
+def shear_fraction(j: np.ndarray, e1_coefficient: float, constant: float,
+                   minus_inv_kw: float) -> np.ndarray:
+    """``tau(j) / tau_max`` of the hump law (-), signed as ``j`` (m), on an array.
+
+    With ``e1 = expm1(-|j| / Kw)`` the law ``Kr (1 + a e d) (1 - d)``, ``d = 1 + e1``, is
+    ``e1 (e1_coefficient e1 + constant)`` with ``e1_coefficient = -Kr a e`` and
+    ``constant = -Kr (1 + a e)``: exactly 0 at ``j = 0`` and no cancellation near it.
+    """
+    fraction = np.abs(j)
+    fraction *= minus_inv_kw
+    e1 = np.expm1(fraction, out=fraction)
+    fraction = e1 * e1_coefficient
+    fraction += constant
+    fraction *= e1
+    return np.copysign(fraction, j, out=fraction)
+
+
+def elastoplastic_shear(j: np.ndarray, origin: np.ndarray, excursion: np.ndarray,
+                        at_excursion: np.ndarray, stiffness: float,
+                        law: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """The shear fraction ``tau / tau_max`` (-) of points of snow at displacements ``j`` (m),
+    with the hump law as the yield curve and elastic unloading; updates the points' state.
+
+    Each point remembers the ``origin`` (m) its present loading started from, how far it has
+    gone from there (``excursion``, m, signed) and the law's fraction there (``at_excursion``).
+    Past its excursion a point loads on the law, ``law(j - origin)``; back inside it, it
+    unloads and reloads along a line of the law's initial slope ``stiffness`` (1/m) through
+    the excursion's point. Unloaded past zero shear it yields the other way: the line's zero
+    is the new origin, and it loads on the law from there (the line and the law leave zero
+    with the same slope, so the shear is continuous). On monotonic loading this is the law
+    itself; a sheared point that slides back a little sheds its shear within
+    ``law(excursion) / stiffness`` instead of following the hump back.
+
+    Parameters
+    ----------
+    j : ndarray
+        Shear displacement of each point (m).
+    origin, excursion, at_excursion : ndarray
+        Each point's state, updated in place.
+    stiffness : float
+        The law's slope at zero, d(tau/tau_max)/dj (1/m).
+    law : callable
+        ``tau / tau_max`` (-) of a displacement array (m) from the origin, odd in it.
+    """
+    from_origin = j - origin
+    loading = excursion * (from_origin - excursion) >= 0.0  # at or past the excursion
+    if _and_of(loading, axis=None):  # the usual case: every point loading on the law
+        fraction = law(from_origin)
+        excursion[:] = from_origin
+        at_excursion[:] = fraction
+        return fraction
+    fraction = at_excursion - stiffness * (excursion - from_origin)  # the elastic line
+    on_law = law(from_origin[loading])
+    fraction[loading] = on_law
+    excursion[loading] = from_origin[loading]
+    at_excursion[loading] = on_law
+    reversed_ = fraction * excursion < 0.0
+    if _or_of(reversed_, axis=None):
+        origin[reversed_] += excursion[reversed_] - at_excursion[reversed_] / stiffness
+        excursion[reversed_] = j[reversed_] - origin[reversed_]
+        at_excursion[reversed_] = law(excursion[reversed_])
+        fraction[reversed_] = at_excursion[reversed_]
+    return fraction
+
+
+class ShearHistory:
+    """The shear displacement along one track's contact, carried through it as the belt moves:
+    the brush model of how the shear builds up (the engine's ``[bullet] track_shear =
+    "history"``).
+
+    A point of the contact at ``x`` behind its front has been sheared by ``j(x, t)``. Points
+    enter the contact unsheared and pass through it at the transport speed ``c``; meanwhile the
+    track slides over the ground at ``vt - va``::
+
+        dj/dt + c dj/dx = vt - va,    j = 0 where points enter
+
+    ``c`` is whichever of ``va`` and ``vt`` is larger in magnitude, with its sign: a driving
+    track's belt (``c = vt``), and for a braking one the ground passing under it (``c = va``),
+    so that the steady profile is ``j = i x`` with the unified slip i in both directions, the
+    reference's shear displacement (PHYSICS section 3), and the steady force is
+    :func:`piece_tractive_force`'s. Nothing is divided by a speed, so a start from rest is no
+    singular case and needs no speed floor. A first-order slip lag with a relaxation length
+    approximates this equation; here the profile itself is carried, so after a change of slip
+    the shear re-forms over the belt's whole passage through the contact (at small slip the
+    traction follows ``1 - (1 - s/L)^2`` of the travel s). When ``c < 0`` (reversing) points
+    move forward and enter at the rear.
+
+    The equation is solved along its characteristics: markers :attr:`spacing` apart move with
+    the points of the contact and each gains the step's slide, so the profile is carried
+    without numerical diffusion; new markers enter unsheared (but for the slide since they
+    entered) and leave at the other end. Each marker's shear follows the hump law on loading
+    and unloads elastically (:func:`elastoplastic_shear`), so that a vehicle braked to rest
+    does not roll back along the hump. Each piece's force is ``(c b l + W tan(phi))`` times
+    the mean of ``tau / tau_max`` over it, by the trapezoidal rule between the markers.
+
+    Parameters
+    ----------
+    edges : sequence of float
+        Piece bounds behind the front of the contact, increasing, from 0 (m).
+    track_width : float
+        Track width b (m).
+    terrain : TerrainParams
+    """
+
+    def __init__(self, edges: list[float] | tuple[float, ...], track_width: float,
+                 terrain: TerrainParams) -> None:
+        self.edges, self.lengths = _pieces(edges, from_front=True)
+        self.contact_length = self.edges[-1]
+        #: Distance between the markers that carry the profile (m).
+        self.spacing = min(terrain.kw / SHEAR_MARKERS_PER_KW,
+                           min(self.lengths) / SHEAR_MARKERS_MIN)
+        # Markers from one spacing before the front to one past the rear cover the contact.
+        self._marker_count = math.ceil(self.contact_length / self.spacing) + 3
+        self._offsets = np.arange(self._marker_count + 4) * self.spacing  # a margin reversing
+        self._edge_array = np.array(self.edges)
+        self._inv_lengths = 1.0 / np.array(self.lengths)
+        self.track_width = track_width
+        self._cohesion_force = [terrain.c * track_width * length for length in self.lengths]
+        self._tan_phi = terrain.tan_phi
+        hump_e = hump_coefficient(terrain.kr) * math.e
+        law = (-terrain.kr * hump_e, -terrain.kr * (1.0 + hump_e), -1.0 / terrain.kw)
+        self._law: Callable[[np.ndarray], np.ndarray] = lambda j: shear_fraction(j, *law)
+        #: The law's slope at zero, d(tau/tau_max)/dj = Kr (1 + a e) / Kw (1/m): the snow's
+        #: elastic stiffness on unloading.
+        self.stiffness = terrain.kr * (1.0 + hump_e) / terrain.kw
+        self.set_steady(0.0)
+
+    # Rows of the markers' state (one column a marker): displacement, and the elastoplastic
+    # state of elastoplastic_shear, and the shear fraction.
+    _J, _ORIGIN, _EXCURSION, _AT_EXCURSION, _FRACTION = range(5)
+
+    def set_steady(self, slip: float) -> None:
+        """Put the profile at its steady state ``j = i x`` for a slip ``i`` (-) of a vehicle
+        moving forward (the first marker at the front), each point loaded on the law."""
+        #: Position of the first marker behind the front (m); the markers follow it
+        #: :attr:`spacing` apart.
+        self.first_marker = 0.0
+        j = slip * self._offsets[:self._marker_count - 1]
+        self._state = self._fresh(j)
+        self._state[self._AT_EXCURSION] = self._state[self._FRACTION] = self._law(j)
+        # Where points enter (the front, or the rear once reversing): there j = 0, which the
+        # integrals need between the entry and the marker nearest to it.
+        self._entry_at_front = True
+
+    def _fresh(self, j: np.ndarray) -> np.ndarray:
+        """The state of markers just loaded from rest to ``j`` (m); their fraction is the
+        law's at ``j``, which the next :func:`elastoplastic_shear` fills in (they load)."""
+        state = np.zeros((5, len(j)))
+        state[self._J] = j
+        state[self._EXCURSION] = j
+        return state
+
+    @property
+    def marker_x(self) -> np.ndarray:
+        """Marker positions behind the front (m)."""
+        return self.first_marker + self._offsets[:self._state.shape[1]]
+
+    @property
+    def marker_j(self) -> np.ndarray:
+        """Shear displacement of each marker (m), > 0 driving (a copy)."""
+        return self._state[self._J].copy()
+
+    @property
+    def j(self) -> np.ndarray:
+        """Shear displacement along the contact at the pieces' cell centres (m), linear
+        between the markers and from 0 at the entry (for reading and tests)."""
+        return self._between_markers(self._state[self._J], self.cell_centres())
+
+    def cell_centres(self, per_piece: int = 20) -> np.ndarray:
+        """``per_piece`` equally spaced points in each piece, at the centres of its cells (m)."""
+        return np.concatenate([a + (np.arange(per_piece) + 0.5) * (length / per_piece)
+                               for a, length in zip(self.edges, self.lengths)])
+
+    def _between_markers(self, values: np.ndarray, x: np.ndarray) -> np.ndarray:
+        first, count = self.first_marker, len(values)
+        last = first + (count - 1) * self.spacing
+        xp, fp = self.marker_x, values
+        if first > 0.0:
+            xp, fp = np.concatenate(((0.0,), xp)), np.concatenate(((0.0,), fp))
+        if last < self.contact_length:
+            xp = np.concatenate((xp, (self.contact_length,)))
+            fp = np.concatenate((fp, (0.0,)))
+        return np.interp(x, xp, fp)
+
+    def advance(self, va: float, vt: float, dt: float) -> None:
+        """Carry the profile over a step ``dt`` (s) at ground speed ``va`` and track speed
+        ``vt`` (m/s), both held over the step, and update each marker's shear."""
+        slide = (vt - va) * dt
+        speed = va if abs(va) >= abs(vt) else vt
+        travel = speed * dt
+        spacing = self.spacing
+        length = self.contact_length
+        before = self.first_marker
+        first = before + travel
+        state = self._state
+        state[self._J] += slide
+        if speed > 0.0:
+            self._entry_at_front = True
+            if before < 0.0:
+                # Markers in front of the contact (left there by reversing) enter it now: each
+                # unsheared but for the slide since it entered.
+                outside = math.ceil(-before / spacing)
+                inside = first + self._offsets[:outside]
+                state[:, :outside] = self._fresh(slide * np.clip(inside / travel, 0.0, 1.0))
+            if first >= spacing:
+                # Markers that entered this step, one spacing apart, each with the slide of the
+                # part of the step since it entered; those past the rear are dropped.
+                entered = np.arange(math.floor(first / spacing), 0, -1) * spacing
+                positions = first - entered
+                state = np.concatenate((self._fresh(slide * positions / travel), state),
+                                       axis=1)[:, :self._marker_count]
+                first -= entered[0]
+        elif speed < 0.0:  # reversing: the same at the rear
+            self._entry_at_front = False
+            count = state.shape[1]
+            last_before = before + (count - 1) * spacing
+            if last_before > length:
+                outside = math.ceil((last_before - length) / spacing)
+                inside = length - (first + self._offsets[count - outside:count])
+                state[:, count - outside:] = self._fresh(slide * np.clip(inside / -travel, 0.0, 1.0))
+            last = first + (count - 1) * spacing
+            if length - last >= spacing:
+                positions = last + np.arange(1, math.floor((length - last) / spacing) + 1) * spacing
+                state = np.concatenate((state, self._fresh(slide * (length - positions) / -travel)),
+                                       axis=1)
+            if first < -spacing:  # past the front: dropped
+                dropped = math.floor(-first / spacing)
+                state = state[:, dropped:]
+                first += dropped * spacing
+        self.first_marker = first
+        state[self._FRACTION] = elastoplastic_shear(
+            state[self._J], state[self._ORIGIN], state[self._EXCURSION],
+            state[self._AT_EXCURSION], self.stiffness, self._law)
+        self._state = state
+
+    def equivalent_slip(self) -> float:
+        """The slip whose steady profile has this mean displacement (-): ``2 mean(j) / L``."""
+        ends = (0.0, self.contact_length)
+        return 2.0 * self._integrals(self._state[self._J], ends)[1] / self.contact_length ** 2
+
+    def piece_fractions(self) -> np.ndarray:
+        """Mean of ``tau / tau_max`` over each piece (-), signed as the shear."""
+        integrals = self._integrals(self._state[self._FRACTION])
+        return np.array([b - a for a, b in itertools.pairwise(integrals)]) * self._inv_lengths
+
+    def _integrals(self, values: np.ndarray, edges: tuple[float, ...] | None = None) -> list[float]:
+        """The integral from the front of the contact to each piece edge (or to each of
+        ``edges``, m) of the markers' values (in their unit times m), linear between the
+        markers and from 0 at an end of the contact where no marker lies beyond it."""
+        spacing, first = self.spacing, self.first_marker
+        half = 0.5 * spacing
+        count = len(values)
+        # Per-call cost rules at these sizes: two array operations, then floats.
+        segments = values[:-1] + values[1:]
+        cumulative = segments.cumsum()  # [k]: twice the mean of the segments up to marker k+1
+        item, total = values.item, cumulative.item
+        last = first + (count - 1) * spacing
+        out = []
+        for x in (self.edges if edges is None else edges):
+            if x < first:  # ahead of the first marker: the ramp from 0 at the front
+                ramp = first * item(0)
+                out.append(-0.5 * ramp * (1.0 - (x / first) ** 2) if first > 0.0 else 0.0)
+                continue
+            if x > last:  # past the last marker: the ramp to 0 at the rear
+                end = self.contact_length - last
+                up_to_last = half * total(count - 2)
+                beyond = x - last
+                out.append(up_to_last + item(count - 1) * beyond * (1.0 - 0.5 * beyond / end))
+                continue
+            at = (x - first) / spacing
+            index = min(int(at), count - 2)
+            part = at - index
+            left = item(index)
+            inside = spacing * part * (left + 0.5 * part * (item(index + 1) - left))
+            out.append((half * total(index - 1) if index > 0 else 0.0) + inside)
+        front = out[0]
+        return [value - front for value in out]
+
+    def forces_and_uniform(self, loads: list[float] | tuple[float, ...],
+                           share: float) -> tuple[list[float], float]:
+        """Each piece's force under its load and the uniform reference (N), from the current
+        profile: the same sequences as :meth:`TrackShear.forces_and_uniform` gives for a slip."""
+        fractions = self.piece_fractions().tolist()
+        tan_phi = self._tan_phi
+        out = [0.0 if load <= 0.0 else (cohesion + load * tan_phi) * fraction
+               for load, cohesion, fraction in zip(loads, self._cohesion_force, fractions)]
+        if share <= 0.0:
+            return out, 0.0
+        uniform = sum((cohesion + share * tan_phi) * fraction
+                      for load, cohesion, fraction in zip(loads, self._cohesion_force, fractions)
+                      if load > 0.0)
+        return out, uniform
 
 def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
     """Slip ratio in (0, 1] at which the uniform-pressure tractive force peaks (-).

@@ -700,3 +700,133 @@ def test_the_radar_mount_moves_with_the_pitching_hull() -> None:
     assert np.max(np.abs(lead)) > 0.02  # the pitch is not negligible at the mount
     # central differences of the pitch at 1 ms: 0.5 % of the largest lead
     assert np.max(np.abs(lead - predicted)) < 0.01 * np.max(np.abs(lead))
+
+
+# ---- the shear's history (track_shear = "history") -------------------------------------------
+HISTORY = dataclasses.replace(SCENARIO, bullet=BulletParams(track_shear="history"))
+
+
+def test_the_shear_history_gives_the_closed_form_at_a_forced_slip() -> None:
+    """On the dynamometer rig the carried profile reaches j = i x, so the traction is H(i, W)
+    as with the slip state (the cells' quadrature: measured 4.1e-5)."""
+    for heading_deg in (0.0, 30.0):
+        plant = make_plant(HISTORY, heading_deg=heading_deg)
+        try:
+            va, vt = 5.0, 6.25
+            plant.hold_speeds(va, vt, vt)
+            plant.advance(0.0, 0.0, 200)
+            state = plant.advance(0.0, 0.0, 1)
+            expected = tractive_force(slip_ratio(va, vt), WEIGHT, VEHICLE, SCENARIO.terrain)
+            print(f"heading {heading_deg:.0f} deg: H = {state.traction:.1f} N, closed form "
+                  f"{expected:.1f} N ({state.traction / expected - 1:+.1e})")
+            assert state.traction == pytest.approx(expected, rel=2e-4)
+            assert state.extra["slip_state_left"] == pytest.approx(0.2, rel=1e-5)  # 7e-7
+        finally:
+            plant.close()
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 240.0])
+def test_the_shear_history_starts_from_rest_without_chatter(rate_hz: float) -> None:
+    """No speed is divided by, so no low-speed damping is needed: the same chatter measure
+    and bound as the slip state's, open loop and in the paper's closed loop."""
+    from stctv_bullet.loop import run_closed_loop
+
+    scenario = at_rate(rate_hz, HISTORY)
+    limit = 2.0 * 2.0 * track_mode_frequency(SCENARIO)
+    for torque in (2_000.0, PAPER_TORQUE):
+        measure = chatter_per_second(slip_trace(scenario, torque), scenario.run.dt)
+        print(f"{rate_hz:.0f} Hz, {torque:.0f} N m: {measure:.0f} sign changes/s (limit {limit:.0f})")
+        assert measure < limit
+    closed = dataclasses.replace(shipped("accel_frozen_snow", ideal=True), bullet=HISTORY.bullet,
+                                 run=RunParams(duration=1.0, dt=1.0 / rate_hz, control_rate=rate_hz))
+    plant = make_plant(closed)
+    try:
+        result = run_closed_loop(closed, plant, "bullet")
+    finally:
+        plant.close()
+    slip = result.trajectory.column("slip")
+    measure = chatter_per_second(slip, closed.run.control_period)
+    print(f"closed loop {rate_hz:.0f} Hz: {measure:.0f} sign changes/s")
+    assert measure < limit
+    assert abs(slip[-1] - 0.2) < 0.02
+
+
+def test_two_fresh_plants_with_the_shear_history_give_bitwise_identical_states() -> None:
+    states = []
+    for _ in range(2):
+        plant = make_plant(HISTORY)
+        try:
+            for _ in range(300):
+                state = plant.advance(PAPER_TORQUE, PAPER_TORQUE, 1)
+            states.append((state.va, state.vt_left, state.vt_right, state.traction, state.accel))
+        finally:
+            plant.close()
+    assert states[0] == states[1]
+    assert states[0][3] > 1e4  # the shear has built up: something to compare
+
+
+def braked_to_rest(scenario: Scenario, duration: float) -> tuple[float, float, float]:
+    """Lock both tracks at 5 m/s and hold the brake: how far the hull rolls back after it first
+    stops (m, > 0), its fastest speed backwards (m/s, > 0) and its largest speed in the last
+    second (m/s)."""
+    plant = make_plant(dataclasses.replace(scenario, initial=InitialState(va=5.0, vt=5.0)))
+    try:
+        stop, back, fastest, last_second = None, 0.0, 0.0, 0.0
+        for _ in range(round(duration / scenario.run.dt)):
+            state = plant.advance(-10_000.0, -10_000.0, 1)
+            if stop is None and state.va <= 0.0:
+                stop = state.distance
+            if stop is not None:
+                back = max(back, stop - state.distance)
+                fastest = max(fastest, -state.va)
+            if state.t > duration - 1.0:
+                last_second = max(last_second, abs(state.va))
+        assert stop is not None
+        return back, fastest, last_second
+    finally:
+        plant.close()
+
+
+@pytest.mark.slow
+def test_the_shear_history_unloads_so_a_vehicle_braked_to_rest_rolls_back_less() -> None:
+    """Braked to rest with locked tracks, the sheared snow unloads elastically within
+    tau / k0 (k0 the law's initial slope: 5 cm on frozen snow) instead of pulling the hull back
+    along its hump, while the slip state's lag keeps pushing until it decays (README,
+    standstill). Measured over 5 s: the history rolls back 0.14 m at up to 0.41 m/s, the slip
+    state 0.20 m at up to 0.72 m/s; both then rock on the snow, dying out by a factor of ~3 a
+    second (0.07 and 0.05 m/s at most in the fifth second)."""
+    history = braked_to_rest(HISTORY, 5.0)
+    relaxation = braked_to_rest(SCENARIO, 5.0)
+    print(f"history: back {history[0]:.3f} m at up to {history[1]:.2f} m/s, last second "
+          f"{history[2]:.3f} m/s; relaxation: back {relaxation[0]:.3f} m at up to "
+          f"{relaxation[1]:.2f} m/s, last second {relaxation[2]:.3f} m/s")
+    assert history[0] < 0.75 * relaxation[0]
+    assert history[1] < 0.75 * relaxation[1]
+    for back, fastest, last_second in (history, relaxation):
+        assert last_second < 0.25 * fastest  # the rocking dies out
+
+
+@pytest.mark.slow
+def test_on_stiff_snow_the_paper_controller_limit_cycles_on_the_shear_history() -> None:
+    """On snow_literature at its 1.8 % peak (the paper's lam = 8/s, ideal sensors), the slip
+    state's lag keeps the loop steady (slip std 0.0003 after 2 s), while on the history's snow,
+    which sheds its shear within ~5 mm of sliding back, the loop cycles: the torque swings
+    between 0 and ~6 900 N m and the slip between -0.06 and +0.10 (std 0.05); README, "The
+    shear's history"."""
+    from stctv_bullet.params import TERRAIN_PRESETS
+    from stctv_bullet.runner import run_scenario
+
+    base = shipped("accel_frozen_snow", ideal=True)
+    base = dataclasses.replace(
+        base, terrain=TERRAIN_PRESETS["snow_literature"], terrain_preset="snow_literature",
+        controller=dataclasses.replace(base.controller, slip_target="peak"),
+        run=dataclasses.replace(base.run, duration=3.0))
+    spread = {}
+    for shear in ("relaxation", "history"):
+        scenario = dataclasses.replace(base, bullet=BulletParams(track_shear=shear))
+        cols = run_scenario(scenario, "bullet").trajectory.as_dict()
+        late = cols["t"] >= 2.0
+        spread[shear] = (float(np.std(cols["slip"][late])), float(np.min(cols["torque"][late])))
+    print(spread)
+    assert spread["relaxation"][0] < 0.002 and spread["relaxation"][1] > 4_000.0
+    assert spread["history"][0] > 0.02 and spread["history"][1] < 500.0

@@ -21,13 +21,15 @@ pytestmark = pytest.mark.bullet
 
 
 @lru_cache(maxsize=None)
-def pair(name: str, ideal: bool, pressure: str) -> dict:
+def pair(name: str, ideal: bool, pressure: str, track_shear: str = "relaxation") -> dict:
     analytic = analytic_run(name, ideal)
-    if pressure == shipped(name).bullet.contact_pressure:
+    settings = shipped(name).bullet
+    if pressure == settings.contact_pressure and track_shear == settings.track_shear:
         bullet = bullet_run(name, ideal)  # shared with the balance tests of test_bullet_plant
     else:
         scenario = shipped(name, ideal)
-        scenario = replace(scenario, bullet=replace(scenario.bullet, contact_pressure=pressure))
+        scenario = replace(scenario, bullet=replace(scenario.bullet, contact_pressure=pressure,
+                                                    track_shear=track_shear))
         bullet = run_scenario(scenario, "bullet")
     assert analytic.status in ("completed", "stopped") and bullet.status == analytic.status
     return compare_metrics(analytic, bullet)
@@ -261,3 +263,28 @@ def test_the_model_estimate_ignores_the_multibodys_shear_lag(terrain: str) -> No
              (("model", model), ("accel", accel), ("paper", paper))}
     assert speed["accel"] == pytest.approx(speed["paper"], rel=0.05)
     assert speed["model"] < 0.8 * speed["paper"]
+
+
+@pytest.mark.parametrize("name", [
+    name if name == "accel_frozen_snow" else pytest.param(name, marks=pytest.mark.slow)
+    for name in SHIPPED])
+def test_the_shear_history_changes_the_start_not_the_load_transfer(name: str) -> None:
+    """With the shear's history carried through the contact (track_shear = "history") the
+    load transfer's share of the engines' difference is what it is with the slip state (within
+    0.5 point: measured 0.04-0.37), and the controller holds the same slip on both plants. What
+    changes is the slips' history: from rest the shear builds up over the belt's passage
+    through the whole contact, not over a 0.2 m relaxation length, which costs the paper's
+    start 3.6 % of its final speed against 0.5 % (README, "The shear's history")."""
+    history = pair(name, False, "wheel_loads", "history")
+    relaxed = pair(name, False, "wheel_loads")
+    terms = {run: m["difference_breakdown"]["relative"]["terms"]
+             for run, m in (("history", history), ("relaxation", relaxed))}
+    print({run: {k: f"{100 * v:+.2f} %" for k, v in t.items()} for run, t in terms.items()})
+    assert terms["history"]["load_transfer"] == pytest.approx(
+        terms["relaxation"]["load_transfer"], abs=0.005)
+    if shipped(name).controller.enabled:
+        assert history["slip_mean_abs_diff_after_1s"] <= 0.02
+    if name == "accel_frozen_snow":
+        assert terms["history"]["slip_history"] < -0.03 < -0.01 < terms["relaxation"]["slip_history"]
+        measured = history["metrics"]["final_speed"]["relative_diff"]
+        assert 0.0 < measured < 0.02  # +1.15 %, within the engine issue's 3 %

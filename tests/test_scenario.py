@@ -333,6 +333,8 @@ ERROR_CASES = [
      "bullet.solver_iterations", [">= 1"]),
     ("gear-error", "[bullet]\ngear_error_max = 0\n", "bullet.gear_error_max", ["> 0"]),
     ("relaxation", "[bullet]\nrelaxation_length = -1\n", "bullet.relaxation_length", ["> 0"]),
+    ("track-shear", "[bullet]\ntrack_shear = \"histroy\"\n",
+     "bullet.track_shear", ["did you mean 'history'", "'relaxation'"]),
     ("lateral-friction", "[bullet]\nlateral_friction = -0.1\n",
      "bullet.lateral_friction", [">= 0"]),
     ("settle-time", "[bullet]\nsettle_time = -1\n", "bullet.settle_time", [">= 0"]),

@@ -9,12 +9,17 @@ import numpy as np
 import pytest
 
 from stctv_bullet.params import TERRAIN_PRESETS, VehicleParams
+from stctv_bullet.plants.bullet.urdf import VehicleLayout
 from stctv_bullet.terrain import (
+    ShearHistory,
     compaction_resistance,
+    elastoplastic_shear,
+    hump_coefficient,
     internal_resistance,
     motion_resistance,
     peak_slip,
     piece_tractive_force,
+    shear_fraction,
     shear_stress,
     slip_ratio,
     sprocket_friction,
@@ -282,3 +287,171 @@ def test_track_shear_uniform_traction_on_unequal_pieces_gives_each_piece_the_sha
         _, uniform = shear.forces_and_uniform(slip, [10_000.0, 30_000.0, 20_000.0], share)
         assert uniform == sum(shear.forces(slip, [share] * 3))
 
+
+
+# ---- the shear's history (the engine's track_shear = "history") ------------------------------
+def shear_history(terrain=SNOW) -> ShearHistory:
+    return ShearHistory(VehicleLayout(VEHICLE).contact_piece_edges, VEHICLE.track_width, terrain)
+
+
+@pytest.mark.parametrize("preset", ["frozen_snow", "snow_literature"])
+def test_the_shear_historys_steady_profile_gives_the_piece_law(preset: str) -> None:
+    """In steady state j = i x, so each piece's force is piece_tractive_force's closed form;
+    the cells' midpoint rule (cells of Kw / 8 or finer) misses it by 8.7e-4 at most (on the
+    front piece of frozen snow's locked track) and 1.2e-4 on snow_literature."""
+    terrain = TERRAIN_PRESETS[preset]
+    history = shear_history(terrain)
+    edges = np.array(history.edges)
+    loads = [10_000.0, 12_000.0, 0.0, 9_000.0, 15_000.0]
+    share = W / 10
+    worst = 0.0
+    for slip in (-1.0, -0.2, -1e-4, 1e-4, 0.0176, 0.2, 1.0):
+        history.set_steady(slip)
+        forces, uniform = history.forces_and_uniform(loads, share)
+        exact = piece_tractive_force(slip, edges[:-1], edges[1:], np.array(loads),
+                                     VEHICLE.track_width, terrain)
+        assert forces[2] == 0.0  # a piece without load has no force, not even cohesion
+        for k in (0, 1, 3, 4):
+            worst = max(worst, abs(forces[k] / exact[k] - 1.0))
+        exact_uniform = sum(piece_tractive_force(slip, edges[k], edges[k + 1], share,
+                                                 VEHICLE.track_width, terrain)
+                            for k in (0, 1, 3, 4))
+        assert uniform == pytest.approx(exact_uniform, rel=1e-3)
+    print(f"{preset}: worst relative error of a piece's force {worst:.1e}")
+    assert worst < 1e-3
+
+
+@pytest.mark.parametrize("va, vt", [(5.0, 6.25), (5.0, 4.0), (5.0, 0.0), (0.3, 7.0),
+                                    (-5.0, -6.25), (-5.0, -4.0)])
+def test_the_shear_history_settles_on_j_equals_i_x_after_one_passage(va: float, vt: float) -> None:
+    """Whatever the profile was, once every point has passed through the contact at the
+    transport speed (the larger of |va|, |vt|), j = i x with the unified slip: behind the front
+    driving or braking forward, and in from the rear (i (L - x)) reversing. The interpolation is
+    exact on a linear profile, so only rounding is left."""
+    history = shear_history()
+    length = history.contact_length
+    dt = 0.001
+    history.set_steady(0.5)
+    for step in range(600):  # any profile: driven, braked, then reversing, at changing speeds
+        if step < 400:
+            history.advance(4.0 + 0.01 * step, 8.0 if step < 150 else 2.0, dt)
+        else:
+            history.advance(-2.0, -3.0 + 0.01 * (step - 400), dt)
+    assert np.ptp(np.diff(history.j)) > 1e-3  # not a straight line
+    # Every marker the cells interpolate from, the one past the exit too, has entered since.
+    passage = (length + 2.0 * history.spacing) / max(abs(va), abs(vt))
+    for _ in range(math.ceil(passage / dt)):
+        history.advance(va, vt, dt)
+    slip = slip_ratio(va, vt)
+    x = history.cell_centres()
+    behind_entry = x if max(va, vt, key=abs) > 0.0 else length - x
+    np.testing.assert_allclose(history.j, slip * behind_entry, rtol=1e-9, atol=1e-12)
+    assert history.equivalent_slip() == pytest.approx(slip, rel=1e-9)
+
+
+def test_the_shear_history_holds_still_at_rest_and_empties_without_slip() -> None:
+    """At rest nothing moves through the contact and nothing slides: the profile stays as it
+    is. Rolling without slip carries it out, and after one passage nothing is left."""
+    history = shear_history()
+    history.set_steady(-0.4)
+    kept = history.j.copy()
+    for _ in range(100):
+        history.advance(0.0, 0.0, 0.001)
+    assert np.array_equal(history.j, kept)
+    steps = math.ceil(history.contact_length / 3.0 / 0.001) + 2
+    for _ in range(steps):
+        history.advance(3.0, 3.0, 0.001)
+    assert np.max(np.abs(history.j)) < 1e-12
+
+
+def brush_step_response(slip: float, step: float, travel: np.ndarray) -> np.ndarray:
+    """The brush model's traction change after a step ``slip -> slip + step``, over the belt's
+    travel s through the contact, as a fraction of the final change (uniform pressure, by
+    quadrature): the profile is then j = slip x + step min(x, s)."""
+    x = np.linspace(0.0, VEHICLE.track_length, 20_001)
+
+    def force(profile: np.ndarray) -> float:
+        return float(np.trapezoid(shear_stress(profile, 1.0, SNOW), x))
+
+    start, final = force(slip * x), force((slip + step) * x)
+    return np.array([(force(slip * x + step * np.minimum(x, s)) - start) / (final - start)
+                     for s in travel])
+
+
+def test_the_shear_historys_build_up_is_the_brush_models() -> None:
+    """After a step in slip the traction's change rises with the belt's travel s through the
+    contact as the brush model's (the history's profile is slip x + step min(x, s)) and
+    settles at s = L: at small slip as 1 - (1 - s/L)^2 (the linear law's response), about 5 %
+    slip with a first-order equivalent length (0.76 m) shorter than L/3."""
+    length = VEHICLE.track_length
+    loads = [W / 10] * 5
+    # A step small enough for the linear law at rest; at 5 % one that moves the force well
+    # clear of the markers' quadrature, which varies by ~1e-5 of it with where they sit.
+    for slip, step in ((0.0, 1e-5), (0.05, 1e-3)):
+        history = shear_history()
+        va, dt = 5.0, 0.0005
+        vt = va / (1.0 - slip - step)
+        history.set_steady(slip + step)
+        final = sum(history.forces_and_uniform(loads, 0.0)[0])
+        history.set_steady(slip)
+        start = sum(history.forces_and_uniform(loads, 0.0)[0])
+        travel, response = [0.0], [0.0]
+        while travel[-1] < length + 3.0 * history.spacing:
+            history.advance(va, vt, dt)
+            travel.append(travel[-1] + vt * dt)
+            force = sum(history.forces_and_uniform(loads, 0.0)[0])
+            response.append((force - start) / (final - start))
+        s, r = np.array(travel), np.array(response)
+        assert r[-1] == pytest.approx(1.0, abs=1e-4)
+        inside = s <= length
+        brush = brush_step_response(slip, step, s[inside][::10])
+        miss = np.max(np.abs(r[inside][::10] - brush))
+        equivalent = float(np.trapezoid(1.0 - r, s))
+        print(f"slip {slip}: worst miss of the brush response {miss:.1e}, "
+              f"equivalent length {equivalent:.4f} m")
+        assert miss < 5e-5
+        if slip == 0.0:
+            closed = 1.0 - (1.0 - s[inside] / length) ** 2
+            assert np.max(np.abs(r[inside] - closed)) < 2e-4
+        else:
+            assert equivalent < length / 3.0
+
+
+def test_the_snow_unloads_elastically_and_yields_back_on_the_law() -> None:
+    """elastoplastic_shear on one point: loading follows the law; sliding back sheds the shear
+    along the law's initial slope; reloading climbs the same line back to where it left the
+    law and goes on along it; unloaded past zero it loads the other way on the law from the
+    line's zero, continuously."""
+    hump_e = hump_coefficient(SNOW.kr) * math.e
+    constants = (-SNOW.kr * hump_e, -SNOW.kr * (1.0 + hump_e), -1.0 / SNOW.kw)
+
+    def law(j):
+        return shear_fraction(np.asarray(j, dtype=float), *constants)
+
+    stiffness = SNOW.kr * (1.0 + hump_e) / SNOW.kw
+    slope = (law([1e-7]) - law([0.0]))[0] / 1e-7
+    assert slope == pytest.approx(stiffness, rel=1e-5)  # the law's initial slope
+    np.testing.assert_allclose(  # the hump law, odd in j
+        law([0.1, 0.6, -0.3]),
+        [shear_stress(0.1, 1.0, SNOW), shear_stress(0.6, 1.0, SNOW), -shear_stress(0.3, 1.0, SNOW)],
+        rtol=1e-13)
+    origin, excursion, at_excursion = np.zeros(1), np.zeros(1), np.zeros(1)
+
+    def shear(j: float) -> float:
+        return float(elastoplastic_shear(np.array([j]), origin, excursion, at_excursion,
+                                         stiffness, law)[0])
+
+    peak = 0.6  # past the hump's peak at Kw = 0.25 m
+    for j in np.linspace(0.0, peak, 50):
+        assert shear(j) == pytest.approx(law([j])[0], rel=1e-14, abs=1e-15)
+    top = law([peak])[0]
+    back = 0.02
+    assert shear(peak - back) == pytest.approx(top - stiffness * back, rel=1e-12)  # elastic
+    assert shear(peak) == pytest.approx(top, rel=1e-12)  # back up the same line
+    assert shear(peak + 0.1) == pytest.approx(law([peak + 0.1])[0], rel=1e-12)  # on the law
+    # Unloading past zero: the line's zero is the new origin; beyond it the law, reversed.
+    top = law([peak + 0.1])[0]
+    zero = peak + 0.1 - top / stiffness
+    assert abs(shear(zero)) < 1e-12
+    assert shear(zero - 0.05) == pytest.approx(law([-0.05])[0], rel=1e-12)
+    assert origin[0] == pytest.approx(zero, rel=1e-12)

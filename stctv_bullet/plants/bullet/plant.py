@@ -15,7 +15,9 @@ choice):
   (``terrain.motion_resistance``: compaction and running gear on the hull at the centre of
   pressure, air drag at the hull's centre of mass).
 - The shear follows a transient-slip state per side with low-speed damping (:mod:`.slip`),
-  which keeps a start from rest free of chatter at 1 kHz and at 240 Hz.
+  which keeps a start from rest free of chatter at 1 kHz and at 240 Hz; or, with ``[bullet]
+  track_shear = "history"``, the shear displacement along each side's contact carried with the
+  belt (``terrain.ShearHistory``), which needs neither.
 - Ground speed for the slip: the hull's centre-of-mass velocity along the heading (the hull's x
   axis projected on the ground), corrected per side by yaw rate x half gauge.
 
@@ -36,7 +38,7 @@ from pathlib import Path
 import pybullet_data
 
 from ...params import GRAVITY, Scenario
-from ...terrain import TerrainModel, TrackShear, slip_ratio
+from ...terrain import ShearHistory, TerrainModel, TrackShear, slip_ratio
 from ..base import PlantDivergence, PlantState
 from .engine_import import import_pybullet
 from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
@@ -86,8 +88,9 @@ class BulletPlant:
         "va_sensor_mount": "m/s (true speed along the heading at the ground-speed sensor)",
         "vt_left": "m/s",
         "vt_right": "m/s",
-        "slip_state_left": "-",
-        "slip_state_right": "-",
+        "slip_state_left": "- (the shear's slip state; with track_shear = \"history\" the slip "
+                           "of the same mean shear displacement, 2 mean(j) / L)",
+        "slip_state_right": "- (as slip_state_left)",
         "pitch": "rad (nose up > 0)",
         "roll": "rad (left side up > 0)",
         "yaw": "rad (counter-clockwise from +x)",
@@ -148,9 +151,14 @@ class BulletPlant:
         self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
         self._resistance_model = TerrainModel(self._vehicle, self._terrain)
         self._shear = TrackShear(lay.contact_piece_edges, v.track_width, self._terrain)
+        self._carries_history = self._scenario.bullet.track_shear == "history"
+        self._histories = [ShearHistory(lay.contact_piece_edges, v.track_width, self._terrain)
+                           for _ in SIDES] if self._carries_history else []
         self._sigma = self._scenario.bullet.relaxation_length
         self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
-        self._slip_damping_time = critical_slip_damping_time(self._scenario)
+        # The history needs no low-speed damping: its shear is no function of a speed ratio.
+        self._slip_damping_time = (0.0 if self._carries_history
+                                   else critical_slip_damping_time(self._scenario))
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
         self._airborne_steps_max = max(1, round(AIRBORNE_TIME_MAX / self._dt))
@@ -270,8 +278,7 @@ class BulletPlant:
         n = self._n_wheels
         self._loads = [0.0] * n
         self._contact = [(0.0, 0.0, 0.0)] * n
-        self._kappa = [0.0, 0.0]
-        self._damped_slip = [0.0, 0.0]
+        self._set_steady_slips(0.0, 0.0)
         self._arm_shear_torque = [0.0] * n
         self._brake_force = [0.0, 0.0]
         self._airborne_steps = 0
@@ -308,8 +315,7 @@ class BulletPlant:
         self._theta0 = (self._theta[0], self._theta[1])
         self._prev_kinematics = (self._rot, self._lin, self._ang)
         # The slip state starts at its steady state for the initial speeds.
-        self._kappa = [slip_ratio(init.va, init.vt)] * 2
-        self._damped_slip = list(self._kappa)
+        self._set_steady_slips(slip_ratio(init.va, init.vt), slip_ratio(init.va, init.vt))
         self._time = 0.0
         self._steps = 0
         self._distance = 0.0
@@ -423,8 +429,15 @@ class BulletPlant:
             )
         self._set_track_speeds(vt_left, vt_right)
         self._sense()
-        self._kappa = [slip_ratio(self._side_speed[0], vt_left), slip_ratio(self._side_speed[1], vt_right)]
-        self._damped_slip = list(self._kappa)
+        self._set_steady_slips(slip_ratio(self._side_speed[0], vt_left),
+                               slip_ratio(self._side_speed[1], vt_right))
+
+    def _set_steady_slips(self, left: float, right: float) -> None:
+        """Put each side's slip state (or shear history) at its steady state for a slip (-)."""
+        self._kappa = [left, right]
+        self._damped_slip = [left, right]
+        for history, slip in zip(self._histories, (left, right)):
+            history.set_steady(slip)
 
     def sprocket_motor_torques(self) -> tuple[float, float]:
         """Torques (N m) the sprockets' velocity motors applied over the last step (rig, brake)."""
@@ -459,18 +472,25 @@ class BulletPlant:
             pb.resetBaseVelocity(body, (lin[0] + dv * hx, lin[1] + dv * hy, lin[2]), ang, physicsClientId=c)
             self._lin = (lin[0] + dv * hx, lin[1] + dv * hy, lin[2])
             self._side_speed = self._side_speeds()
-        # Transient slip per side, then the shear of each wheel's piece of the contact.
+        # Transient slip (or the shear history) per side, then the shear of each wheel's piece
+        # of the contact.
         sigma = self._sigma
         va_side = self._side_speed
         vt_side = self._vt
         kappa = self._kappa
         damped = self._damped_slip
-        for side in (0, 1):
-            new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
-            rate = (new - kappa[side]) / dt
-            kappa[side] = new
-            weight = low_speed_weight(va_side[side], vt_side[side], self._fade_speed)
-            damped[side] = new + self._slip_damping_time * weight * rate
+        histories = self._histories
+        if histories:
+            for side, history in enumerate(histories):
+                history.advance(va_side[side], vt_side[side], dt)
+                kappa[side] = history.equivalent_slip()
+        else:
+            for side in (0, 1):
+                new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
+                rate = (new - kappa[side]) / dt
+                kappa[side] = new
+                weight = low_speed_weight(va_side[side], vt_side[side], self._fade_speed)
+                damped[side] = new + self._slip_damping_time * weight * rate
         # The shear F of each wheel acts on the wheel at its contact point: the wheel gets the
         # torque -r_w F that the gears pass to the sprocket (the track's reaction) and passes F
         # on to its arm. The arm gets, as a joint torque, minus the moment of F about its pivot,
@@ -490,9 +510,14 @@ class BulletPlant:
         # shear, not even cohesion. In the uniform mode the traction is its own uniform one.
         reference_share = 0.0 if self._uniform_pressure else share
         per_side = self._n_per_side
-        shear = self._shear.forces_and_uniform
-        forces, uniform_left = shear(damped[0], loads[:per_side], reference_share)
-        forces_right, uniform_right = shear(damped[1], loads[per_side:], reference_share)
+        if histories:
+            forces, uniform_left = histories[0].forces_and_uniform(loads[:per_side], reference_share)
+            forces_right, uniform_right = histories[1].forces_and_uniform(loads[per_side:],
+                                                                          reference_share)
+        else:
+            shear = self._shear.forces_and_uniform
+            forces, uniform_left = shear(damped[0], loads[:per_side], reference_share)
+            forces_right, uniform_right = shear(damped[1], loads[per_side:], reference_share)
         forces += forces_right
         traction = 0.0
         arm_torques = self._arm_shear_torque
