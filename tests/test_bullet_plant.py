@@ -708,7 +708,7 @@ HISTORY = dataclasses.replace(SCENARIO, bullet=BulletParams(track_shear="history
 
 def test_the_shear_history_gives_the_closed_form_at_a_forced_slip() -> None:
     """On the dynamometer rig the carried profile reaches j = i x, so the traction is H(i, W)
-    as with the slip state (the cells' quadrature: measured 4.1e-5)."""
+    as with the slip state (the markers' quadrature: measured -1.1e-5)."""
     for heading_deg in (0.0, 30.0):
         plant = make_plant(HISTORY, heading_deg=heading_deg)
         try:
@@ -719,7 +719,7 @@ def test_the_shear_history_gives_the_closed_form_at_a_forced_slip() -> None:
             expected = tractive_force(slip_ratio(va, vt), WEIGHT, VEHICLE, SCENARIO.terrain)
             print(f"heading {heading_deg:.0f} deg: H = {state.traction:.1f} N, closed form "
                   f"{expected:.1f} N ({state.traction / expected - 1:+.1e})")
-            assert state.traction == pytest.approx(expected, rel=2e-4)
+            assert state.traction == pytest.approx(expected, rel=3e-5)
             assert state.extra["slip_state_left"] == pytest.approx(0.2, rel=1e-5)  # 7e-7
         finally:
             plant.close()
@@ -790,7 +790,8 @@ def braked_to_rest(scenario: Scenario, duration: float) -> tuple[float, float, f
 @pytest.mark.slow
 def test_the_shear_history_unloads_so_a_vehicle_braked_to_rest_rolls_back_less() -> None:
     """Braked to rest with locked tracks, the sheared snow unloads elastically within
-    tau / k0 (k0 the law's initial slope: 5 cm on frozen snow) instead of pulling the hull back
+    tau / k0 (k0 the law's initial slope: 5 cm from the residual shear on frozen snow, 8 cm
+    from the peak) instead of pulling the hull back
     along its hump, while the slip state's lag keeps pushing until it decays (README,
     standstill). Measured over 5 s: the history rolls back 0.14 m at up to 0.41 m/s, the slip
     state 0.20 m at up to 0.72 m/s; both then rock on the snow, dying out by a factor of ~3 a
@@ -810,7 +811,7 @@ def test_the_shear_history_unloads_so_a_vehicle_braked_to_rest_rolls_back_less()
 def test_on_stiff_snow_the_paper_controller_limit_cycles_on_the_shear_history() -> None:
     """On snow_literature at its 1.8 % peak (the paper's lam = 8/s, ideal sensors), the slip
     state's lag keeps the loop steady (slip std 0.0003 after 2 s), while on the history's snow,
-    which sheds its shear within ~5 mm of sliding back, the loop cycles: the torque swings
+    which sheds its shear within 5-7 mm of sliding back, the loop cycles: the torque swings
     between 0 and ~6 900 N m and the slip between -0.06 and +0.10 (std 0.05); README, "The
     shear's history"."""
     from stctv_bullet.params import TERRAIN_PRESETS

@@ -297,8 +297,9 @@ def shear_history(terrain=SNOW) -> ShearHistory:
 @pytest.mark.parametrize("preset", ["frozen_snow", "snow_literature"])
 def test_the_shear_historys_steady_profile_gives_the_piece_law(preset: str) -> None:
     """In steady state j = i x, so each piece's force is piece_tractive_force's closed form;
-    the cells' midpoint rule (cells of Kw / 8 or finer) misses it by 8.7e-4 at most (on the
-    front piece of frozen snow's locked track) and 1.2e-4 on snow_literature."""
+    the trapezoidal rule between the markers (Kw / 16 or a piece / 40 apart) misses it by
+    4.4e-4 at most on frozen snow (the front piece of the locked track) and 6.2e-5 on
+    snow_literature."""
     terrain = TERRAIN_PRESETS[preset]
     history = shear_history(terrain)
     edges = np.array(history.edges)
@@ -316,16 +317,17 @@ def test_the_shear_historys_steady_profile_gives_the_piece_law(preset: str) -> N
         exact_uniform = sum(piece_tractive_force(slip, edges[k], edges[k + 1], share,
                                                  VEHICLE.track_width, terrain)
                             for k in (0, 1, 3, 4))
-        assert uniform == pytest.approx(exact_uniform, rel=1e-3)
+        assert uniform == pytest.approx(exact_uniform, rel=5e-4)
     print(f"{preset}: worst relative error of a piece's force {worst:.1e}")
-    assert worst < 1e-3
+    assert worst < {"frozen_snow": 5e-4, "snow_literature": 1e-4}[preset]
 
 
 @pytest.mark.parametrize("va, vt", [(5.0, 6.25), (5.0, 4.0), (5.0, 0.0), (0.3, 7.0),
-                                    (-5.0, -6.25), (-5.0, -4.0)])
+                                    (0.03, 0.05), (-5.0, -6.25), (-5.0, -4.0)])
 def test_the_shear_history_settles_on_j_equals_i_x_after_one_passage(va: float, vt: float) -> None:
     """Whatever the profile was, once every point has passed through the contact at the
-    transport speed (the larger of |va|, |vt|), j = i x with the unified slip: behind the front
+    transport speed (the larger of |va|, |vt|), j = i x with the unified slip (no speed floor
+    limits the history: at 0.03 and 0.05 m/s its steady slip is 0.4, not 0.2): behind the front
     driving or braking forward, and in from the rear (i (L - x)) reversing. The interpolation is
     exact on a linear profile, so only rounding is left."""
     history = shear_history()
@@ -342,11 +344,16 @@ def test_the_shear_history_settles_on_j_equals_i_x_after_one_passage(va: float, 
     passage = (length + 2.0 * history.spacing) / max(abs(va), abs(vt))
     for _ in range(math.ceil(passage / dt)):
         history.advance(va, vt, dt)
-    slip = slip_ratio(va, vt)
+    slip = (vt - va) / max(abs(va), abs(vt))  # the unified slip without its speed floor
+    if max(abs(va), abs(vt)) >= 0.1:  # where the floor (0.1 m/s) does not act
+        assert slip == slip_ratio(va, vt)
     x = history.cell_centres()
     behind_entry = x if max(va, vt, key=abs) > 0.0 else length - x
     np.testing.assert_allclose(history.j, slip * behind_entry, rtol=1e-9, atol=1e-12)
     assert history.equivalent_slip() == pytest.approx(slip, rel=1e-9)
+    steady = shear_history()  # what a plant starts from at these speeds: the same profile
+    steady.set_steady_speeds(va, vt)
+    np.testing.assert_allclose(steady.j, history.j, rtol=1e-9, atol=1e-12)
 
 
 def test_the_shear_history_holds_still_at_rest_and_empties_without_slip() -> None:
@@ -409,11 +416,12 @@ def test_the_shear_historys_build_up_is_the_brush_models() -> None:
         equivalent = float(np.trapezoid(1.0 - r, s))
         print(f"slip {slip}: worst miss of the brush response {miss:.1e}, "
               f"equivalent length {equivalent:.4f} m")
-        assert miss < 5e-5
+        assert miss < 1e-5  # measured 9e-10 and 4.3e-6
         if slip == 0.0:
             closed = 1.0 - (1.0 - s[inside] / length) ** 2
             assert np.max(np.abs(r[inside] - closed)) < 2e-4
         else:
+            assert equivalent == pytest.approx(0.756, abs=0.002)  # 0.7560, README
             assert equivalent < length / 3.0
 
 

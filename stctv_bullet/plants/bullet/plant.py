@@ -278,7 +278,7 @@ class BulletPlant:
         n = self._n_wheels
         self._loads = [0.0] * n
         self._contact = [(0.0, 0.0, 0.0)] * n
-        self._set_steady_slips(0.0, 0.0)
+        self._set_steady_slips((0.0, 0.0), (0.0, 0.0))
         self._arm_shear_torque = [0.0] * n
         self._brake_force = [0.0, 0.0]
         self._airborne_steps = 0
@@ -315,7 +315,7 @@ class BulletPlant:
         self._theta0 = (self._theta[0], self._theta[1])
         self._prev_kinematics = (self._rot, self._lin, self._ang)
         # The slip state starts at its steady state for the initial speeds.
-        self._set_steady_slips(slip_ratio(init.va, init.vt), slip_ratio(init.va, init.vt))
+        self._set_steady_slips((init.va, init.vt), (init.va, init.vt))
         self._time = 0.0
         self._steps = 0
         self._distance = 0.0
@@ -429,15 +429,16 @@ class BulletPlant:
             )
         self._set_track_speeds(vt_left, vt_right)
         self._sense()
-        self._set_steady_slips(slip_ratio(self._side_speed[0], vt_left),
-                               slip_ratio(self._side_speed[1], vt_right))
+        self._set_steady_slips((self._side_speed[0], vt_left), (self._side_speed[1], vt_right))
 
-    def _set_steady_slips(self, left: float, right: float) -> None:
-        """Put each side's slip state (or shear history) at its steady state for a slip (-)."""
-        self._kappa = [left, right]
-        self._damped_slip = [left, right]
-        for history, slip in zip(self._histories, (left, right)):
-            history.set_steady(slip)
+    def _set_steady_slips(self, left: tuple[float, float], right: tuple[float, float]) -> None:
+        """Put each side's slip state (or shear history) at its steady state for its ground and
+        track speeds ``(va, vt)`` (m/s) held for long."""
+        self._kappa = [slip_ratio(*left), slip_ratio(*right)]
+        self._damped_slip = list(self._kappa)
+        for side, (history, speeds) in enumerate(zip(self._histories, (left, right))):
+            history.set_steady_speeds(*speeds)
+            self._kappa[side] = history.equivalent_slip()
 
     def sprocket_motor_torques(self) -> tuple[float, float]:
         """Torques (N m) the sprockets' velocity motors applied over the last step (rig, brake)."""
