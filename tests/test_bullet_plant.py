@@ -148,8 +148,9 @@ def test_traction_at_forced_slip_matches_the_closed_form(heading_deg: float) -> 
 
 
 # ---- driving and braking ---------------------------------------------------------------------
-def test_straight_run_with_equal_torques_is_symmetric() -> None:
-    plant = make_plant()
+@pytest.mark.parametrize("track_shear", ["relaxation", "history"])
+def test_straight_run_with_equal_torques_is_symmetric(track_shear: str) -> None:
+    plant = make_plant(dataclasses.replace(SCENARIO, bullet=BulletParams(track_shear=track_shear)))
     try:
         for _ in range(10):
             state = plant.advance(PAPER_TORQUE, PAPER_TORQUE, 100)
