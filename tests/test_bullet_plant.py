@@ -813,8 +813,8 @@ def test_on_stiff_snow_the_paper_controller_limit_cycles_on_the_shear_history() 
     """On snow_literature at its 1.8 % peak (the paper's lam = 8/s, ideal sensors), the slip
     state's lag keeps the loop steady (slip std 0.0003 after 2 s), while on the history's snow,
     which sheds its shear within 5-7 mm of sliding back, the loop cycles: the torque swings
-    between 0 and ~6 900 N m and the slip between -0.06 and +0.10 (std 0.05); README, "The
-    shear's history"."""
+    between 0 and ~6 900 N m and the slip between -0.06 and +0.10 (std 0.05); lam = 64/s holds
+    it again (std 0.0014 in the third second); README, "The shear's history"."""
     from stctv_bullet.params import TERRAIN_PRESETS
     from stctv_bullet.runner import run_scenario
 
@@ -824,11 +824,16 @@ def test_on_stiff_snow_the_paper_controller_limit_cycles_on_the_shear_history() 
         controller=dataclasses.replace(base.controller, slip_target="peak"),
         run=dataclasses.replace(base.run, duration=3.0))
     spread = {}
-    for shear in ("relaxation", "history"):
-        scenario = dataclasses.replace(base, bullet=BulletParams(track_shear=shear))
+    for shear, lam in (("relaxation", 8.0), ("history", 8.0), ("history", 64.0)):
+        scenario = dataclasses.replace(
+            base, bullet=BulletParams(track_shear=shear),
+            controller=dataclasses.replace(base.controller, lam=lam))
         cols = run_scenario(scenario, "bullet").trajectory.as_dict()
         late = cols["t"] >= 2.0
-        spread[shear] = (float(np.std(cols["slip"][late])), float(np.min(cols["torque"][late])))
+        spread[shear, lam] = (float(np.std(cols["slip"][late])),
+                              float(np.min(cols["torque"][late])))
     print(spread)
-    assert spread["relaxation"][0] < 0.002 and spread["relaxation"][1] > 4_000.0
-    assert spread["history"][0] > 0.02 and spread["history"][1] < 500.0
+    assert spread["relaxation", 8.0][0] < 0.002 and spread["relaxation", 8.0][1] > 4_000.0
+    assert spread["history", 8.0][0] > 0.02 and spread["history", 8.0][1] < 500.0
+    # A faster boundary layer holds it (README, over 2-5 s: std 0.005 at 32/s, 0.0008 at 64/s).
+    assert spread["history", 64.0][0] < 0.002 and spread["history", 64.0][1] > 4_000.0
