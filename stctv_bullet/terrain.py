@@ -671,9 +671,9 @@ class ShearHistory:
     sheared points inside to the unsheared ones entering is spread over one spacing until it
     has been carried out (measured against a point-by-point solution: up to 2e-3 to 5e-3 of
     a piece's mean shear fraction after braking to rest and rocking, or reversing and driving
-    on). Each marker's shear follows the hump law on loading
-    and unloads elastically (:func:`elastoplastic_shear`), so that a vehicle braked to rest
-    does not roll back along the hump. Each piece's force is ``(c b l + W tan(phi))`` times
+    on). Each marker's shear follows the hump law on loading and unloads elastically
+    (:func:`elastoplastic_shear`), so that a vehicle braked to rest does not roll back along
+    the hump. Each piece's force is ``(c b l + W tan(phi))`` times
     the mean of ``tau / tau_max`` over it, by the trapezoidal rule between the markers.
 
     Parameters
@@ -695,7 +695,6 @@ class ShearHistory:
         # Markers from one spacing before the front to one past the rear cover the contact.
         self._marker_count = math.ceil(self.contact_length / self.spacing) + 3
         self._offsets = np.arange(self._marker_count + 4) * self.spacing  # a margin reversing
-        self._edge_array = np.array(self.edges)
         self._inv_lengths = 1.0 / np.array(self.lengths)
         self.track_width = track_width
         self._cohesion_force = [terrain.c * track_width * length for length in self.lengths]
