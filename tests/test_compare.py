@@ -285,11 +285,12 @@ def test_the_shear_history_changes_the_start_not_the_load_transfer(name: str) ->
     if shipped(name).controller.enabled:
         assert history["slip_mean_abs_diff_after_1s"] <= 0.02
     if name == "accel_frozen_snow":
-        assert terms["history"]["slip_history"] < -0.03 < -0.01 < terms["relaxation"]["slip_history"]
+        assert terms["history"]["slip_history"] < -0.03
+        assert terms["relaxation"]["slip_history"] > -0.01
         measured = history["metrics"]["final_speed"]["relative_diff"]
         assert 0.0 < measured < 0.02  # +1.16 %, within the engine issue's 3 %
         # The paper's torque spins the tracks up while the shear builds (max slip 1.00 against
         # 0.35), and the controller settles later (0.83 s against 0.33 s).
         slip, settling = history["metrics"]["max_slip"], history["metrics"]["settling_time"]
-        assert slip["bullet"] > 0.99 > 0.5 > slip["analytic"]
+        assert slip["bullet"] > 0.99 and slip["analytic"] < 0.5
         assert settling["bullet"] > 2.0 * settling["analytic"]
