@@ -77,7 +77,12 @@ from .results import (
     stopping_point,
 )
 from .results import METRIC_UNITS as RUN_METRIC_UNITS
-from .scenario import ScenarioError, apply_overrides, scenario_from_dict
+from .scenario import (
+    ScenarioError,
+    apply_overrides,
+    scenario_from_dict,
+    unread_by_engine,
+)
 from .sensors import (
     NOISE_BLOCK,
     Encoder,
@@ -967,12 +972,10 @@ def sweep_scenarios(
                                         f"not {type(values).__name__}")
         if len(values) == 0:
             raise ScenarioError(source, f"sweep key {key!r} has no values")
-        if key.partition(".")[0] == "bullet" and engine != "bullet":
-            # No [bullet] setting has any effect on the analytic engine: the rows would be
-            # identical and say nothing.
+        unread = unread_by_engine(key, engine)
+        if unread:  # the rows would be identical and say nothing
             raise ScenarioError(source, f"sweep key {key!r}: this sweep runs the {engine} "
-                                        "engine, which no [bullet] setting changes; allowed: "
-                                        "keys of the other tables (or --engine bullet)")
+                                        f"engine, {unread}")
         value_lists.append(list(values))
     combinations = math.prod(len(values) for values in value_lists)
     if combinations > MAX_SWEEP_RUNS:

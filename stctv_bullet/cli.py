@@ -204,14 +204,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``run``: one scenario on one engine; writes the results folder."""
     from .runner import RUN_FILES, OutputError, prepare_output_dir, run_scenario, write_run
 
+    from .scenario import unread_by_engine
+
     scenario = load(args.scenario, args.set)
-    if args.engine != "bullet":
-        for text in args.set:
-            key = _split_assignment(text, "")[0]
-            if key.partition(".")[0] == "bullet":  # as sweep: it would change nothing
-                raise CliError(f"--set {key}: this run uses the {args.engine} engine, which no "
-                               "[bullet] setting changes; allowed: keys of the other tables "
-                               "(or --engine bullet)")
+    for text in args.set:  # as sweep refuses them: they would change nothing
+        key = _split_assignment(text, "")[0]
+        unread = unread_by_engine(key, args.engine)
+        if unread:
+            raise CliError(f"--set {key}: this run uses the {args.engine} engine, {unread}")
     if args.gui:
         if args.engine != "bullet":
             raise CliError("--gui opens the PyBullet window: it needs --engine bullet")

@@ -554,6 +554,16 @@ def list_scenarios() -> dict[Path, list[tuple[str, str]]]:
     return listing
 
 
+def unread_by_engine(key: str, engine: str) -> str:
+    """Why the ``table.key`` setting changes nothing on ``engine``, as the end of a message
+    after the engine's name ("" when it may): the analytic engine reads no ``[bullet]``
+    setting, so runs that differ only there are the same."""
+    if key.partition(".")[0] == "bullet" and engine != "bullet":
+        return ("which no [bullet] setting changes; allowed: keys of the other tables "
+                "(or --engine bullet)")
+    return ""
+
+
 def apply_overrides(data: dict, overrides: dict[str, object]) -> dict:
     """Set dotted keys in a copy of a parsed scenario.
 

@@ -576,23 +576,6 @@ SHEAR_MARKERS_PER_KW = 16
 SHEAR_MARKERS_MIN = 40
 
 
-def shear_fraction(j: np.ndarray, e1_coefficient: float, constant: float,
-                   minus_inv_kw: float) -> np.ndarray:
-    """``tau(j) / tau_max`` of the hump law (-), signed as ``j`` (m), on an array.
-
-    With ``e1 = expm1(-|j| / Kw)`` the law ``Kr (1 + a e d) (1 - d)``, ``d = 1 + e1``, is
-    ``e1 (e1_coefficient e1 + constant)`` with ``e1_coefficient = -Kr a e`` and
-    ``constant = -Kr (1 + a e)``: exactly 0 at ``j = 0`` and no cancellation near it.
-    """
-    fraction = np.abs(j)
-    fraction *= minus_inv_kw
-    e1 = np.expm1(fraction, out=fraction)
-    fraction = e1 * e1_coefficient
-    fraction += constant
-    fraction *= e1
-    return np.copysign(fraction, j, out=fraction)
-
-
 def elastoplastic_shear(j: np.ndarray, origin: np.ndarray, excursion: np.ndarray,
                         at_excursion: np.ndarray, stiffness: float,
                         law: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
@@ -695,16 +678,13 @@ class ShearHistory:
         # Markers from one spacing before the front to one past the rear cover the contact.
         self._marker_count = math.ceil(self.contact_length / self.spacing) + 3
         self._offsets = np.arange(self._marker_count + 4) * self.spacing  # a margin reversing
-        self._inv_lengths = 1.0 / np.array(self.lengths)
         self.track_width = track_width
         self._cohesion_force = [terrain.c * track_width * length for length in self.lengths]
         self._tan_phi = terrain.tan_phi
-        hump_e = hump_coefficient(terrain.kr) * math.e
-        law = (-terrain.kr * hump_e, -terrain.kr * (1.0 + hump_e), -1.0 / terrain.kw)
-        self._law: Callable[[np.ndarray], np.ndarray] = lambda j: shear_fraction(j, *law)
+        self._terrain = terrain
         #: The law's slope at zero, d(tau/tau_max)/dj = Kr (1 + a e) / Kw (1/m): the snow's
         #: elastic stiffness on unloading.
-        self.stiffness = terrain.kr * (1.0 + hump_e) / terrain.kw
+        self.stiffness = terrain.kr * (1.0 + hump_coefficient(terrain.kr) * math.e) / terrain.kw
         self.set_steady(0.0)
 
     # Rows of the markers' state (one column a marker): displacement, and the elastoplastic
@@ -732,6 +712,10 @@ class ShearHistory:
         speed = va if abs(va) >= abs(vt) else vt
         self.set_steady((vt - va) / abs(speed) if speed != 0.0 else 0.0, forward=speed >= 0.0)
 
+    def _law(self, j: np.ndarray) -> np.ndarray:
+        """``tau / tau_max`` (-) of :func:`shear_stress`, odd in the displacement ``j`` (m)."""
+        return np.copysign(shear_stress(np.abs(j), 1.0, self._terrain), j)
+
     def _fresh(self, j: np.ndarray) -> np.ndarray:
         """The state of markers just loaded from rest to ``j`` (m); their fraction is the
         law's at ``j``, which the next :func:`elastoplastic_shear` fills in (they load)."""
@@ -744,11 +728,6 @@ class ShearHistory:
     def marker_x(self) -> np.ndarray:
         """Marker positions behind the front (m)."""
         return self.first_marker + self._offsets[:self._state.shape[1]]
-
-    @property
-    def marker_j(self) -> np.ndarray:
-        """Shear displacement of each marker (m), > 0 driving (a copy)."""
-        return self._state[self._J].copy()
 
     @property
     def j(self) -> np.ndarray:
@@ -826,10 +805,11 @@ class ShearHistory:
         ends = (0.0, self.contact_length)
         return 2.0 * self._integrals(self._state[self._J], ends)[1] / self.contact_length ** 2
 
-    def piece_fractions(self) -> np.ndarray:
+    def piece_fractions(self) -> list[float]:
         """Mean of ``tau / tau_max`` over each piece (-), signed as the shear."""
         integrals = self._integrals(self._state[self._FRACTION])
-        return np.array([b - a for a, b in itertools.pairwise(integrals)]) * self._inv_lengths
+        return [(b - a) / length
+                for (a, b), length in zip(itertools.pairwise(integrals), self.lengths)]
 
     def _integrals(self, values: np.ndarray, edges: tuple[float, ...] | None = None) -> list[float]:
         """The integral from the front of the contact to each piece edge (or to each of
@@ -868,7 +848,7 @@ class ShearHistory:
                            share: float) -> tuple[list[float], float]:
         """Each piece's force under its load and the uniform reference (N), from the current
         profile: the same sequences as :meth:`TrackShear.forces_and_uniform` gives for a slip."""
-        fractions = self.piece_fractions().tolist()
+        fractions = self.piece_fractions()
         tan_phi = self._tan_phi
         out = [0.0 if load <= 0.0 else (cohesion + load * tan_phi) * fraction
                for load, cohesion, fraction in zip(loads, self._cohesion_force, fractions)]

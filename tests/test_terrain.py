@@ -19,7 +19,6 @@ from stctv_bullet.terrain import (
     motion_resistance,
     peak_slip,
     piece_tractive_force,
-    shear_fraction,
     shear_stress,
     slip_ratio,
     sprocket_friction,
@@ -430,19 +429,14 @@ def test_the_snow_unloads_elastically_and_yields_back_on_the_law() -> None:
     along the law's initial slope; reloading climbs the same line back to where it left the
     law and goes on along it; unloaded past zero it loads the other way on the law from the
     line's zero, continuously."""
-    hump_e = hump_coefficient(SNOW.kr) * math.e
-    constants = (-SNOW.kr * hump_e, -SNOW.kr * (1.0 + hump_e), -1.0 / SNOW.kw)
-
     def law(j):
-        return shear_fraction(np.asarray(j, dtype=float), *constants)
+        j = np.asarray(j, dtype=float)
+        return np.copysign(shear_stress(np.abs(j), 1.0, SNOW), j)
 
-    stiffness = SNOW.kr * (1.0 + hump_e) / SNOW.kw
+    stiffness = SNOW.kr * (1.0 + hump_coefficient(SNOW.kr) * math.e) / SNOW.kw
     slope = (law([1e-7]) - law([0.0]))[0] / 1e-7
     assert slope == pytest.approx(stiffness, rel=1e-5)  # the law's initial slope
-    np.testing.assert_allclose(  # the hump law, odd in j
-        law([0.1, 0.6, -0.3]),
-        [shear_stress(0.1, 1.0, SNOW), shear_stress(0.6, 1.0, SNOW), -shear_stress(0.3, 1.0, SNOW)],
-        rtol=1e-13)
+    assert shear_history().stiffness == stiffness
     origin, excursion, at_excursion = np.zeros(1), np.zeros(1), np.zeros(1)
 
     def shear(j: float) -> float:

@@ -151,13 +151,13 @@ class BulletPlant:
         self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
         self._resistance_model = TerrainModel(self._vehicle, self._terrain)
         self._shear = TrackShear(lay.contact_piece_edges, v.track_width, self._terrain)
-        self._carries_history = self._scenario.bullet.track_shear == "history"
+        carries_history = self._scenario.bullet.track_shear == "history"
         self._histories = [ShearHistory(lay.contact_piece_edges, v.track_width, self._terrain)
-                           for _ in SIDES] if self._carries_history else []
+                           for _ in SIDES] if carries_history else []
         self._sigma = self._scenario.bullet.relaxation_length
         self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
         # The history needs no low-speed damping: its shear is no function of a speed ratio.
-        self._slip_damping_time = (0.0 if self._carries_history
+        self._slip_damping_time = (0.0 if carries_history
                                    else critical_slip_damping_time(self._scenario))
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
@@ -436,9 +436,8 @@ class BulletPlant:
         track speeds ``(va, vt)`` (m/s) held for long."""
         self._kappa = [slip_ratio(*left), slip_ratio(*right)]
         self._damped_slip = list(self._kappa)
-        for side, (history, speeds) in enumerate(zip(self._histories, (left, right))):
+        for history, speeds in zip(self._histories, (left, right)):
             history.set_steady_speeds(*speeds)
-            self._kappa[side] = history.equivalent_slip()
 
     def sprocket_motor_torques(self) -> tuple[float, float]:
         """Torques (N m) the sprockets' velocity motors applied over the last step (rig, brake)."""
@@ -484,7 +483,6 @@ class BulletPlant:
         if histories:
             for side, history in enumerate(histories):
                 history.advance(va_side[side], vt_side[side], dt)
-                kappa[side] = history.equivalent_slip()
         else:
             for side in (0, 1):
                 new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
@@ -756,6 +754,9 @@ class BulletPlant:
         roll, pitch = self._roll_pitch()
         yaw = math.atan2(self._rot[3], self._rot[0])
         loads = self._loads
+        # The history's equivalent slip is a reading, taken once a report, not every step.
+        slip_states = ([history.equivalent_slip() for history in self._histories]
+                       if self._histories else self._kappa)
         return PlantState(
             t=self._time,
             va=self._va_cm,
@@ -772,8 +773,8 @@ class BulletPlant:
                 "va_sensor_mount": va,
                 "vt_left": self._vt[0],
                 "vt_right": self._vt[1],
-                "slip_state_left": self._kappa[0],
-                "slip_state_right": self._kappa[1],
+                "slip_state_left": slip_states[0],
+                "slip_state_right": slip_states[1],
                 "pitch": pitch,
                 "roll": roll,
                 "yaw": yaw,
