@@ -69,11 +69,11 @@ from .plants.analytic import (
 )
 from .results import (
     COLUMN_UNITS,
-    SETTLING_BAND,
     STOP_SPEED,
     SWEEP_TABLE_MARK,
     atomic_write_text,
     format_number,
+    settling_band,
     stopping_point,
 )
 from .results import METRIC_UNITS as RUN_METRIC_UNITS
@@ -773,6 +773,7 @@ class _Statistics:
     def __init__(self, lanes: int, slip_target: np.ndarray,
                  tick_time: Callable[[int], float]) -> None:
         self.target = slip_target
+        self.band = settling_band(slip_target)
         self.tick_time = tick_time
         self.rows = np.zeros(lanes, dtype=int)
         nan = np.full(lanes, np.nan)
@@ -803,7 +804,7 @@ class _Statistics:
         larger = size > self.best_abs
         self.best_abs = np.maximum(size, self.best_abs)  # = where(larger, ...), cheaper
         self.best_slip = np.where(larger, slip, self.best_slip)
-        outside = np.abs(slip - self.target) > SETTLING_BAND
+        outside = np.abs(slip - self.target) > self.band
         if active is None:
             self.rows += 1
             if controlled is True or (isinstance(controlled, np.ndarray)

@@ -11,7 +11,13 @@ import numpy as np
 from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .params import Scenario
-from .results import METRIC_UNITS, atomic_write_text, json_text, rms_and_max
+from .results import (
+    METRIC_UNITS,
+    atomic_write_text,
+    json_text,
+    rms_and_max,
+    settling_band,
+)
 from .terrain import TerrainModel, peak_slip, slip_ratio, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
@@ -153,7 +159,8 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     # driver's limit, the torque sets the traction and load transfer only moves the slip.
     peak = peak_slip(v, terrain)
     held = (scenario.controller.enabled
-            and abs(slip - reference.slip_target) <= 0.02) or abs(slip) > peak
+            and abs(slip - reference.slip_target) <= settling_band(reference.slip_target)
+            ) or abs(slip) > peak
     # With uniform contact pressure the engine's traction does not see the wheel loads at all.
     held = held and scenario.bullet.contact_pressure == "wheel_loads"
     return {

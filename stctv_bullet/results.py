@@ -75,8 +75,22 @@ METRIC_UNITS: dict[str, str] = {
     "duration": "s",
 }
 
-#: Band around the slip target that counts as settled (-).
+#: Band around the slip target that counts as settled (-): the paper's target 0.2 with a
+#: tenth of it, 0.02, and never wider. A tenth of the target below that (:func:`settling_band`),
+#: so that on stiff snow (peak 0.018) the band does not take in a slip of 0: an absolute 0.02
+#: there counted a braking run that started at slip 0 as settled at t = 0.
 SETTLING_BAND = 0.02
+#: The band's share of the target (-), below a target of 0.2.
+SETTLING_FRACTION = 0.1
+#: The narrowest band (-), for targets near 0 slip.
+SETTLING_BAND_MIN = 0.001
+
+
+def settling_band(slip_target: Any) -> Any:
+    """Band around ``slip_target`` (-) that counts as settled: a tenth of the target, within
+    [SETTLING_BAND_MIN, SETTLING_BAND]; a float for a float, an array for an array."""
+    band = np.clip(SETTLING_FRACTION * np.abs(slip_target), SETTLING_BAND_MIN, SETTLING_BAND)
+    return band if isinstance(slip_target, np.ndarray) else float(band)
 
 #: A braking run has stopped once the true ground speed falls below this (m/s).
 STOP_SPEED = 0.05
@@ -292,8 +306,13 @@ def read_run(path: str | Path) -> WrittenRun:
 
 
 def settling_time(t: np.ndarray, slip: np.ndarray, target: float,
-                  band: float = SETTLING_BAND) -> float | None:
-    """First time after which ``|slip - target| <= band`` holds to the end (s), or None."""
+                  band: float | None = None) -> float | None:
+    """First time after which ``|slip - target| <= band`` holds to the end (s), or None.
+
+    ``band`` is :func:`settling_band` of the target by default.
+    """
+    if band is None:
+        band = settling_band(target)
     outside = np.flatnonzero(np.abs(slip - target) > band)
     if len(outside) == 0:
         return float(t[0]) if len(t) else None

@@ -19,7 +19,7 @@ from . import __version__
 from .loop import RunResult, run_closed_loop
 from .params import Scenario
 from .plants.base import Plant
-from .results import COLUMN_DESCRIPTIONS, METRIC_UNITS, SETTLING_BAND, atomic_write_text, json_text
+from .results import COLUMN_DESCRIPTIONS, METRIC_UNITS, atomic_write_text, json_text, settling_band
 from .terrain import peak_slip
 
 #: Engines by name; the first is the default of ``run``.
@@ -180,7 +180,7 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "traction_control": scenario.controller.enabled,
         "metrics": {k: v for k, v in metrics.items() if k in METRIC_UNITS},
         "metric_units": {k: u for k, u in METRIC_UNITS.items() if k in metrics},
-        "settling_band": SETTLING_BAND,
+        "settling_band": settling_band(result.slip_target),
         "rows": len(result.trajectory),
         "columns": {
             name: {"unit": unit, "description": COLUMN_DESCRIPTIONS.get(name, "engine quantity")}

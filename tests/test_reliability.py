@@ -182,8 +182,15 @@ def test_peak_target_on_each_preset(preset: str, name: str) -> None:
     peak = peak_slip(scenario.vehicle, terrain)
     assert abs(result.slip_target) == pytest.approx(peak)
     summary = result.summary()
-    assert summary["settling_time"] is not None
-    assert summary["final_slip"] == pytest.approx(result.slip_target, abs=0.005)
+    # Every run starts at slip 0, outside the band (a tenth of the stiff snow's 0.018): it
+    # settles later, not at t = 0.
+    assert summary["settling_time"] is not None and summary["settling_time"] > 0.0
+    # Measured: the final slip within 5e-6 of the target, and after 1 s within 2.2 % of it.
+    assert summary["final_slip"] == pytest.approx(result.slip_target, abs=1e-4)
+    cols = result.trajectory.as_dict()
+    late = result.controlled & (cols["t"] > 1.0)
+    deviation = np.max(np.abs(cols["slip"][late] - result.slip_target))
+    assert deviation <= 0.05 * abs(result.slip_target)
 
 
 def test_terrain_too_weak_to_move_the_vehicle() -> None:
