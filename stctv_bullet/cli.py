@@ -111,13 +111,14 @@ def _caution(runs: Sequence[Scenario], engines: Sequence[str]) -> None:
     """Print, on stderr, what the runs' settings are known to do on ``engines`` that their
     user may not expect (one line, prefixed ``note:``, counting the runs it concerns when
     there are several); the command goes on."""
+    from .controller import per_side_caution
     from .estimators import estimator_caution
 
-    notes = [note for note in (estimator_caution(run, engines) for run in runs)
-             if note is not None]
-    if notes:
-        count = f"{len(notes)} of {len(runs)} runs: " if len(runs) > 1 else ""
-        print(f"note: {runs[0].source}: {count}{notes[0]}", file=sys.stderr)
+    for caution in (estimator_caution, per_side_caution):
+        notes = [note for note in (caution(run, engines) for run in runs) if note is not None]
+        if notes:
+            count = f"{len(notes)} of {len(runs)} runs: " if len(runs) > 1 else ""
+            print(f"note: {runs[0].source}: {count}{notes[0]}", file=sys.stderr)
 
 
 def _blame_set(err: Exception, texts: Sequence[str]) -> str:

@@ -25,6 +25,7 @@ holds one run's boundary layer and estimator and calls them.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -212,6 +213,18 @@ def bound_torque(torque: Number, va: Number, law: ControlLaw, active: Any = None
     return xp.where(active, torque, law.driver)
 
 
+def per_side_caution(scenario: Scenario, engines: Collection[str]) -> str | None:
+    """A one-line note when ``[controller] per_side`` can change nothing on ``engines``: the
+    analytic plant has one track for both sides, so both sprockets get the same command (its
+    run is the common command's, bit for bit, with four more columns). None otherwise."""
+    if not (scenario.controller.per_side and scenario.controller.enabled):
+        return None
+    if "bullet" in engines:
+        return None
+    return ("[controller] per_side = true: the analytic engine's two tracks are one, so both "
+            "sprockets get the same command (the bullet engine's tracks can differ)")
+
+
 def non_finite_command(time: float, va: float, accel: float,
                        traction: float) -> PlantDivergence:
     """The error a run ends with when the law's torque command is not finite (at ``time``, s):
@@ -234,6 +247,10 @@ class ControlOutput:
     estimate: Estimate
     #: Whether the law, rather than the driver's demand, set the command.
     active: bool = True
+    #: With ``[controller] per_side``: each sprocket's command (left, right; N m), of which
+    #: ``torque_cmd`` is the mean, and each track's own surface S (m/s). None otherwise.
+    side_commands: tuple[float, float] | None = None
+    side_surfaces: tuple[float, float] | None = None
 
 
 class StctvController:
@@ -259,6 +276,8 @@ class StctvController:
         self._law = ControlLaw(p, v, self.estimator.terrain, scenario.driver.torque,
                                self.slip_target, period, boundary_layer)
         self._phi = p.phi0
+        #: Whether each sprocket gets its own command (``[controller] per_side``).
+        self.per_side = p.per_side
 
     def law(self, est: Estimate) -> tuple[float, float]:
         """The unlimited STCTV torque (N m) and the surface S (m/s) for an estimate."""
@@ -272,4 +291,17 @@ class StctvController:
         self._phi = advance_layer(phi, self._law)
         active = traction_control_active(est.va, self._law)
         torque = bound_torque(torque, est.va, self._law, active)
-        return ControlOutput(torque_cmd=torque, s=s, phi=phi, estimate=est, active=bool(active))
+        if not self.per_side:
+            return ControlOutput(torque_cmd=torque, s=s, phi=phi, estimate=est,
+                                 active=bool(active))
+        # The same law on each track's own estimate, in the same boundary layer: the layer's
+        # thickness does not depend on S, so one layer serves both surfaces.
+        commands, surfaces = [], []
+        for side in self.estimator.side_estimates(meas):
+            side_torque, side_s = control_torque(side, phi, self._law)
+            commands.append(bound_torque(side_torque, est.va, self._law, active))
+            surfaces.append(side_s)
+        return ControlOutput(torque_cmd=0.5 * (commands[0] + commands[1]), s=s, phi=phi,
+                             estimate=est, active=bool(active),
+                             side_commands=(commands[0], commands[1]),
+                             side_surfaces=(surfaces[0], surfaces[1]))

@@ -16,7 +16,13 @@ from .actuator import Actuator
 from .controller import StctvController, non_finite_command
 from .params import Scenario
 from .plants.base import Plant, PlantDivergence, PlantState
-from .results import COLUMN_UNITS, STOP_SPEED, Trajectory, summarize
+from .results import (
+    COLUMN_UNITS,
+    PER_SIDE_COLUMN_UNITS,
+    STOP_SPEED,
+    Trajectory,
+    summarize,
+)
 from .sensors import SensorSuite
 from .terrain import slip_ratio
 
@@ -110,9 +116,14 @@ def run_closed_loop(
     ticks = run.ticks
     sensors = SensorSuite(scenario.sensors, scenario.vehicle, period, scenario.initial.vt)
     controller = StctvController(scenario, boundary_layer=boundary_layer)
-    actuator = Actuator(scenario.controller.torque_max, scenario.controller.torque_rate_max,
-                        period, scenario.initial.torque)
+    # One actuator a sprocket when each gets its own command, one for both otherwise.
+    per_side = controller.per_side
+    actuators = [Actuator(scenario.controller.torque_max, scenario.controller.torque_rate_max,
+                          period, scenario.initial.torque) for _ in range(2 if per_side else 1)]
+    actuator = actuators[0]
     units = dict(COLUMN_UNITS)
+    if per_side:
+        units.update(PER_SIDE_COLUMN_UNITS)
     units.update(plant.extra_units)
     extra_names = list(plant.extra_units)
     trajectory = Trajectory(units, capacity=ticks + 1)
@@ -127,7 +138,15 @@ def run_closed_loop(
             t = run.tick_time(tick)
             meas = sensors.read(state)
             out = controller.update(meas)
-            torque = actuator.apply(out.torque_cmd)  # NaN for a NaN command: none is applied
+            sides: tuple[float, ...] = ()
+            if out.side_commands is None:
+                # NaN for a NaN command: none is applied.
+                torque = torque_left = torque_right = actuator.apply(out.torque_cmd)
+            else:
+                torque_left, torque_right = (side.apply(command) for side, command
+                                             in zip(actuators, out.side_commands))
+                torque = 0.5 * (torque_left + torque_right)
+                sides = (torque_left, torque_right, *out.side_surfaces)
             est = out.estimate
             vt = state.vt
             va = state.va
@@ -137,6 +156,7 @@ def run_closed_loop(
                 out.torque_cmd, torque, state.traction, est.traction, state.resistance,
                 state.accel, est.accel, state.distance,
                 float(out.active),
+                *sides,
                 *map(state.extra.__getitem__, extra_names),
             )
             # The first five columns are finite when the true speeds are.
@@ -152,7 +172,7 @@ def run_closed_loop(
                 break
             if tick == ticks:
                 break
-            state = plant.advance(torque, torque, steps)
+            state = plant.advance(torque_left, torque_right, steps)
     except PlantDivergence as err:
         result.status = "diverged"
         result.reason = str(err)

@@ -199,6 +199,11 @@ class ControllerParams:
     #: Below this measured ground speed (m/s) a braking driver's demand passes through,
     #: as in anti-lock systems, which cannot tell a locked track from a stopped vehicle.
     brake_release_speed: float = 0.5
+    #: True gives each sprocket its own sliding surface, from its own encoder (the paper's
+    #: law per track, with the shared ground speed, acceleration and H): a track that slips
+    #: more than the other gets less torque. False (the paper): one torque for both, from
+    #: their mean speed. Only a plant whose tracks can differ (bullet) tells the two apart.
+    per_side: bool = False
 
 
 @dataclass(frozen=True)

@@ -97,7 +97,12 @@ def plot_run(
     ax_speed.legend(loc="best", fontsize=8)
 
     ax_torque.plot(t, columns["torque_cmd"], color="0.6", lw=0.8, label="command")
-    ax_torque.plot(t, columns["torque"], color="C4", label="applied")
+    if "torque_left" in columns:  # [controller] per_side: each sprocket its own torque
+        ax_torque.plot(t, columns["torque_left"], color="C4", lw=1.0, label="applied, left")
+        ax_torque.plot(t, columns["torque_right"], color="C5", lw=1.0, ls="--",
+                       label="applied, right")
+    else:
+        ax_torque.plot(t, columns["torque"], color="C4", label="applied")
     ax_torque.set_ylabel("torque per sprocket (N m)")
     ax_torque.legend(loc="best", fontsize=8)
 

@@ -60,6 +60,20 @@ COLUMN_DESCRIPTIONS: dict[str, str] = {
     "accel_est": "controller's estimate of the vehicle acceleration (x1dot)",
     "distance": "distance travelled",
     "tc_active": "1.0 when the traction controller set the torque, 0.0 when the driver's demand did",
+    "torque_left": "torque applied to the left sprocket over the next control period "
+                   "([controller] per_side)",
+    "torque_right": "torque applied to the right sprocket, as torque_left",
+    "s_left": "the left track's sliding surface, from its own encoder ([controller] per_side)",
+    "s_right": "the right track's sliding surface, as s_left",
+}
+
+#: The loop's columns of a run with ``[controller] per_side``, after :data:`COLUMN_UNITS`
+#: (``torque_cmd`` and ``torque`` then hold the means of the two sides, ``s`` the mean slip's).
+PER_SIDE_COLUMN_UNITS: dict[str, str] = {
+    "torque_left": "N m",
+    "torque_right": "N m",
+    "s_left": "m/s",
+    "s_right": "m/s",
 }
 
 #: The summary metrics of a run, in the sweep CSV's column order, with their units.

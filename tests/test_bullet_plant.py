@@ -161,6 +161,24 @@ def test_straight_run_with_equal_torques_is_symmetric(track_shear: str) -> None:
         plant.close()
 
 
+def three_seconds_on(terrain: str, **controller) -> tuple[Scenario, dict[str, np.ndarray]]:
+    """The paper's start for 3 s on a terrain preset, ideal sensors, with controller settings;
+    the scenario and its columns."""
+    from stctv_bullet.loop import run_closed_loop
+    from stctv_bullet.params import TERRAIN_PRESETS
+
+    scenario = shipped("accel_frozen_snow", True)
+    scenario = dataclasses.replace(
+        scenario, terrain=TERRAIN_PRESETS[terrain], terrain_preset=terrain,
+        run=dataclasses.replace(scenario.run, duration=3.0),
+        controller=dataclasses.replace(scenario.controller, **controller))
+    plant = BulletPlant(scenario)
+    try:
+        return scenario, run_closed_loop(scenario, plant, "bullet").trajectory.as_dict()
+    finally:
+        plant.close()
+
+
 @pytest.mark.parametrize("terrain, target, split", [
     ("snow_literature", "peak", True),
     ("snow_literature", 0.012, False),
@@ -172,21 +190,10 @@ def test_one_torque_for_both_sides_lets_the_tracks_split_past_a_steep_peak(
     Beyond the peak a track that slips more pulls less and runs away, so at a target on the
     peak of the stiff snow the tracks settle on either side of it (measured shear slips 0.009
     and 0.026 about a peak of 0.018); below the peak, or on the flat peak of frozen snow, they
-    stay together (measured: equal to four digits)."""
-    from stctv_bullet.loop import run_closed_loop
-    from stctv_bullet.params import TERRAIN_PRESETS
+    stay together (measured: 6.6e-6 and 1.3e-8 apart)."""
     from stctv_bullet.terrain import peak_slip
 
-    scenario = shipped("accel_frozen_snow", True)
-    scenario = dataclasses.replace(
-        scenario, terrain=TERRAIN_PRESETS[terrain], terrain_preset=terrain,
-        run=dataclasses.replace(scenario.run, duration=3.0),
-        controller=dataclasses.replace(scenario.controller, slip_target=target))
-    plant = BulletPlant(scenario)
-    try:
-        cols = run_closed_loop(scenario, plant, "bullet").trajectory.as_dict()
-    finally:
-        plant.close()
+    scenario, cols = three_seconds_on(terrain, slip_target=target)
     late = cols["t"] > 2.0
     left = float(np.mean(cols["slip_state_left"][late]))
     right = float(np.mean(cols["slip_state_right"][late]))
@@ -200,7 +207,31 @@ def test_one_torque_for_both_sides_lets_the_tracks_split_past_a_steep_peak(
         assert mean_slip == pytest.approx(peak, abs=1e-3)
         assert 0.5 * (left + right) == pytest.approx(mean_slip, abs=1e-3)
     else:
-        assert abs(left - right) < 1e-3
+        # Measured 6.6e-6 below the stiff snow's peak, 1.3e-8 on frozen snow's flat one.
+        assert abs(left - right) < (1e-4 if terrain == "snow_literature" else 1e-6)
+
+
+@pytest.mark.parametrize("lam, split_max", [(8.0, 0.01), (16.0, 1e-6)])
+def test_a_surface_for_each_track_holds_them_together_past_the_steep_peak(
+        lam: float, split_max: float) -> None:
+    """With ``per_side`` the track that slips more gets less torque. On the peak of the stiff
+    snow, ideal sensors, 2-3 s, against 0.0169 with one torque (the test above): at the
+    paper's lam = 8/s the shear slips still part, by 0.0069 (0.014 and 0.021); at 16/s they
+    stay together (measured: 2.6e-10 apart), at the mean slip's target."""
+    from stctv_bullet.terrain import peak_slip
+
+    scenario, cols = three_seconds_on("snow_literature", slip_target="peak", lam=lam,
+                                      per_side=True)
+    late = cols["t"] > 2.0
+    split = np.abs(cols["slip_state_left"][late] - cols["slip_state_right"][late])
+    assert float(np.mean(split)) < split_max
+    # Each sprocket got its own torque, the one of the track that slips more the lower.
+    slips = (cols["slip_state_left"][late].mean(), cols["slip_state_right"][late].mean())
+    torques = (cols["torque_left"][late].mean(), cols["torque_right"][late].mean())
+    if lam == 8.0:
+        assert (slips[0] - slips[1]) * (torques[0] - torques[1]) < 0.0
+    peak = peak_slip(scenario.vehicle, scenario.terrain)
+    assert float(np.mean(cols["slip"][late])) == pytest.approx(peak, abs=1e-3)  # 0.01752
 
 
 def test_a_brake_never_turns_a_track_backwards() -> None:

@@ -180,3 +180,34 @@ def test_the_substeps_at_rest() -> None:
     says(f"into substeps ({frozen:.0f} on frozen snow, {stiff:.0f} on `snow_literature`)")
     per_second = [f"{1000 * n:,.0f}".replace(",", " ") for n in (frozen, stiff)]
     says(f"the M113 needs {per_second[0]} on frozen snow, {per_second[1]} on `snow_literature`")
+
+
+@pytest.mark.slow
+@pytest.mark.bullet
+@pytest.mark.parametrize("lam", [8.0, 16.0])
+@pytest.mark.parametrize("ideal", [True, False])
+def test_the_per_side_table(lam: float, ideal: bool) -> None:
+    """The per-side rows of "A sliding surface for each track": both engines' final speeds,
+    their difference, and how far apart the tracks' shear slips are after 2 s."""
+    from stctv_bullet.params import TERRAIN_PRESETS
+    from stctv_bullet.plants.bullet import BulletPlant
+
+    scenario = shipped("accel_frozen_snow", ideal)
+    scenario = replace(
+        scenario, terrain=TERRAIN_PRESETS["snow_literature"], terrain_preset="snow_literature",
+        controller=replace(scenario.controller, slip_target="peak", lam=lam, per_side=True))
+    analytic = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").summary()
+    plant = BulletPlant(scenario)
+    try:
+        result = run_closed_loop(scenario, plant, "bullet")
+    finally:
+        plant.close()
+    cols = result.trajectory.as_dict()
+    late = cols["t"] > 2.0
+    apart = np.mean(np.abs(cols["slip_state_left"][late] - cols["slip_state_right"][late]))
+    fast, slow = analytic["final_speed"], result.summary()["final_speed"]
+    # The realistic row follows the ideal one, with the controller's cell left empty.
+    row = f"| per side, lam {lam:.0f}/s | ideal |" if ideal else "| | realistic |"
+    says(f"{row} "
+         f"{fast:.2f} m/s | {slow:.2f} m/s | {100.0 * (slow / fast - 1.0):+.1f} % |")
+    says(f"% | {apart:.4f} |")
