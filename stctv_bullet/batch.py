@@ -986,6 +986,11 @@ def sweep_scenarios(
     settings = [dict(zip(keys, combo)) for combo in itertools.product(*value_lists)]
     scenarios = [scenario_from_dict(apply_overrides(dict(base), combo), source)
                  for combo in settings]
+    if engine == "bullet":
+        from .plants.bullet.urdf import check_buildable
+
+        for scenario in scenarios:
+            check_buildable(scenario)
     return settings, scenarios
 
 

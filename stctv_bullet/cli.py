@@ -28,6 +28,8 @@ EXIT_DIVERGED = 3
 #: Standard output closed before all was written: what Python's documentation recommends (its
 #: note on SIGPIPE in the signal module) and Python itself exits with on EPIPE.
 EXIT_BROKEN_PIPE = 1
+#: A file could not be written after the work was done (a folder removed, a full disk).
+EXIT_CANNOT_WRITE = 1
 
 #: The files of ``terrain``.
 TERRAIN_FILES = ("terrain.csv", "terrain.png")
@@ -133,6 +135,18 @@ def _blame_set(err: Exception, texts: Sequence[str]) -> str:
     return str(err)
 
 
+def _check_buildable(scenario: Scenario, overrides: Sequence[str]) -> None:
+    """Refuse, before anything runs, a vehicle the bullet engine cannot build (one line
+    naming the file, the key and the ``--set`` it came from)."""
+    from .plants.bullet.urdf import check_buildable
+    from .scenario import ScenarioError
+
+    try:
+        check_buildable(scenario)
+    except ScenarioError as err:
+        raise CliError(_blame_set(err, overrides)) from None
+
+
 def _print_summary(result: RunResult) -> None:
     m = result.summary()
     rows = [
@@ -213,6 +227,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         unread = unread_by_engine(key, args.engine)
         if unread:
             raise CliError(f"--set {key}: this run uses the {args.engine} engine, {unread}")
+    if args.engine == "bullet":
+        _check_buildable(scenario, args.set)
     if args.gui:
         if args.engine != "bullet":
             raise CliError("--gui opens the PyBullet window: it needs --engine bullet")
@@ -226,8 +242,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError(str(err)) from None
     _caution([scenario], [args.engine])
     result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
-    for path in write_run(result, out):
-        print(f"wrote {path}")
+    try:
+        for path in write_run(result, out):
+            print(f"wrote {path}")
+    except OSError:
+        _print_summary(result)  # the numbers at least, when the files could not be written
+        raise
     _print_summary(result)
     return _exit_status(result)
 
@@ -239,6 +259,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         write_run
 
     scenario = load(args.scenario, args.set)
+    _check_buildable(scenario, args.set)
     out = Path(args.out) if args.out else _default_out("compare", scenario.name)
     files = [*COMPARISON_FILES, *(f"{engine}/{name}" for engine in ENGINES for name in RUN_FILES)]
     try:
@@ -614,6 +635,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WorkerProcessDied as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_DIVERGED
+    except OSError as err:  # the output checked writable before the run, and then not
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}cannot write it ({err.strerror or err}); what was written "
+              "before is listed above", file=sys.stderr)
+        return EXIT_CANNOT_WRITE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -404,8 +404,23 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Bytes version of :func:`atomic_write_text`."""
+    """Bytes version of :func:`atomic_write_text`.
+
+    Raises
+    ------
+    OSError
+        Naming ``path`` (not the temporary file that failed first).
+    """
     path = Path(path)
+    try:
+        _write_replacing(path, data)
+    except OSError as err:
+        if err.filename == str(path):
+            raise
+        raise OSError(err.errno, err.strerror or str(err), str(path)) from err
+
+
+def _write_replacing(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         # mkstemp makes the file private (0600); a result should get the usual permissions.

@@ -190,11 +190,18 @@ def summary_document(result: RunResult) -> dict[str, Any]:
 
 
 def write_run(result: RunResult, out_dir: str | Path, plot: bool = True) -> list[Path]:
-    """Write ``trajectory.csv``, ``summary.json`` and ``plot.png`` of a run into a folder."""
+    """Write ``trajectory.csv``, ``summary.json`` and ``plot.png`` of a run into a folder.
+
+    Each file is written whole or not at all, and the folder never mixes two runs: a previous
+    run's files are removed first, so a write stopped half-way (a signal while plotting, a
+    full disk) leaves this run's files so far and none of the last one's.
+    """
     out_dir = Path(out_dir)
     scenario = result.scenario
     written = []
-    csv_path, summary_path, plot_path = (out_dir / name for name in RUN_FILES)
+    csv_path, summary_path, plot_path = paths = [out_dir / name for name in RUN_FILES]
+    for path in paths:
+        path.unlink(missing_ok=True)
     atomic_write_text(csv_path, result.trajectory.csv_text())
     written.append(csv_path)
     atomic_write_text(summary_path, json_text(summary_document(result)))

@@ -789,21 +789,29 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
             "encoder_min_window",
         )
 
+    _check_force_terms(vehicle, terrain, source)
+
     dt = scenario.run.dt
     per_second = substeps_at_rest(vehicle, terrain, dt) / dt
     if per_second > MAX_SUBSTEPS_PER_SECOND:
         # The stiffness is the traction's slope over the inertias 1/M + r^2 / (2 Jw): name the
         # one that dominates, as making it heavier is what helps.
         key = "jw" if vehicle.b2 > 1.0 / vehicle.mass else "mass"
-        raise ScenarioError(
+        error = ScenarioError(
             source,
             f"{getattr(vehicle, key):g} {'kg m^2' if key == 'jw' else 'kg'} makes the track "
             f"slip at rest so stiff (with this terrain's traction slope) that it needs "
             f"{per_second:.3g} RK4 substeps per simulated second; allowed: at most "
-            f"{MAX_SUBSTEPS_PER_SECOND:.3g} (a larger {key})",
+            f"{MAX_SUBSTEPS_PER_SECOND:.3g} (a larger {key}, or a gentler slope: the slope "
+            "grows with terrain.c, terrain.phi_deg and track_length / terrain.kw)",
             "vehicle",
             key,
         )
+        # The slope's own keys, in their tables, so that the --set that made it is named.
+        error.related = ("vehicle.mass", "vehicle.jw", "vehicle.r", "vehicle.track_length",
+                         "vehicle.track_width", "terrain.kw", "terrain.c", "terrain.phi_deg",
+                         "terrain.kr", "terrain.preset")
+        raise error
 
     controller = scenario.controller
     torque = scenario.initial.torque
@@ -836,6 +844,48 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "controller",
                 "slip_target",
             )
+
+
+def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: str) -> None:
+    """The constants both plants multiply by must be finite numbers: each key may be within
+    its range while their product overflows (cd = 1e308 gives an infinite drag coefficient,
+    and inf * 0 a resistance of NaN at rest, which would end the run as if it diverged)."""
+    from stctv_bullet.terrain import (
+        _drag_coefficient,
+        _traction_terms,
+        compaction_resistance,
+    )
+
+    def finite(compute: Callable[[], Any]) -> bool:
+        try:
+            return all(math.isfinite(x) for x in compute())
+        except (OverflowError, ZeroDivisionError):
+            return False
+
+    weight = vehicle.weight
+    checks = (
+        ("vehicle", "mass", "the weight M g", (), lambda: (weight,)),
+        ("vehicle", "cd", "cd x frontal_area (the drag coefficient 0.5 rho Cd A)",
+         ("vehicle.frontal_area",), lambda: (_drag_coefficient(vehicle),)),
+        ("terrain", "c", "the traction's peak Kr (A c + W tan phi)",
+         ("terrain.phi_deg", "terrain.kr", "vehicle.track_width", "vehicle.track_length",
+          "vehicle.mass"),
+         lambda: _traction_terms(weight, vehicle, terrain)[:1]),
+        ("terrain", "kw", "the traction's slope L / Kw", ("vehicle.track_length",),
+         lambda: _traction_terms(weight, vehicle, terrain)[1:2]),
+        ("terrain", "kc", "the compaction resistance (of Bekker's kc, kphi and n)",
+         ("terrain.kphi", "terrain.n", "terrain.depth", "vehicle.track_width",
+          "vehicle.track_length", "vehicle.mass"),
+         lambda: (compaction_resistance(weight, vehicle, terrain),)),
+    )
+    for table, key, what, related, compute in checks:
+        if not finite(compute):
+            error = ScenarioError(
+                source, f"{getattr(vehicle if table == 'vehicle' else terrain, key):g} makes "
+                        f"{what} non-finite, with the scenario's other values; allowed: values "
+                        "whose products stay finite", table, key)
+            error.related = related
+            raise error
 
 
 def _check_time_base(run: RunParams, source: str) -> None:

@@ -147,6 +147,61 @@ def test_traction_at_forced_slip_matches_the_closed_form(heading_deg: float) -> 
             plant.close()
 
 
+@pytest.mark.parametrize("field, value, key", [
+    ("jw", 1.0, "jw"),  # the sprocket link would get -7.0 kg m^2
+    ("mass", 8_000.0, "mass"),  # the belts would weigh -517 kg each
+    ("ground_clearance", 3.0, "ground_clearance"),  # above the roof: a hull of no height
+])
+def test_a_vehicle_the_multibody_cannot_be_is_refused_before_a_server_starts(
+        field: str, value: float, key: str) -> None:
+    """The bodies must add up to mass and Jw with a belt of positive mass and inertia: a
+    vehicle that leaves the belt less is refused with the key, not built with negative ones
+    (which Bullet runs without a word)."""
+    from stctv_bullet.scenario import ScenarioError
+
+    assert VehicleLayout(SCENARIO.vehicle).problems() == []
+    bad = dataclasses.replace(SCENARIO, vehicle=dataclasses.replace(SCENARIO.vehicle,
+                                                                    **{field: value}))
+    problems = VehicleLayout(bad.vehicle).problems()
+    assert [found for found, _ in problems] == [key]
+    with pytest.raises(ScenarioError, match=rf"\[vehicle\] {key}: .*cannot build") as err:
+        BulletPlant(bad)
+    assert err.value.key == f"vehicle.{key}"
+
+
+@pytest.mark.parametrize("wheels", [3, 4])
+def test_axle_loads_count_no_wheel_twice(wheels: int) -> None:
+    """Front and rear are two pairs each, or the halves of fewer than four a side: with four
+    they are all the load, with three the middle pair is in neither."""
+    scenario = dataclasses.replace(SCENARIO, vehicle=dataclasses.replace(
+        SCENARIO.vehicle, road_wheels_per_side=wheels))
+    plant = make_plant(scenario)
+    try:
+        state = plant.reset()
+        loads = plant.wheel_loads()
+    finally:
+        plant.close()
+    front, rear = state.extra["load_front"], state.extra["load_rear"]
+    left, right = loads[:wheels], loads[wheels:]
+    pairs = min(2, wheels // 2)
+    assert front == pytest.approx(sum(left[:pairs]) + sum(right[:pairs]), rel=1e-12)
+    assert rear == pytest.approx(sum(left[-pairs:]) + sum(right[-pairs:]), rel=1e-12)
+    if wheels == 4:
+        assert front + rear == pytest.approx(state.extra["load_total"], rel=1e-12)
+    else:
+        assert front + rear < 0.9 * state.extra["load_total"]
+
+
+def test_the_multibody_limits_are_where_the_belts_share_reaches_zero() -> None:
+    v = SCENARIO.vehicle
+    layout = VehicleLayout(v)
+    limits = {"jw": v.jw - layout.belt_spin_inertia, "mass": v.mass - 2.0 * layout.belt_mass_per_side}
+    for field, limit in limits.items():
+        above = VehicleLayout(dataclasses.replace(v, **{field: limit * (1.0 + 1e-9)}))
+        below = VehicleLayout(dataclasses.replace(v, **{field: limit * (1.0 - 1e-9)}))
+        assert above.problems() == [] and [key for key, _ in below.problems()] == [field]
+
+
 # ---- driving and braking ---------------------------------------------------------------------
 @pytest.mark.parametrize("track_shear", ["relaxation", "history"])
 def test_straight_run_with_equal_torques_is_symmetric(track_shear: str) -> None:

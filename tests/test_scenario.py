@@ -317,9 +317,18 @@ ERROR_CASES = [
     ("radar-noise-huge", "[sensors]\nradar_noise = 1.5e155\n", "sensors.radar_noise",
      ["<= 100 m/s"]),
     ("initial-speed-huge", "[initial]\nvt = 9e307\n", "initial.vt", ["<= 100 m/s"]),
-    # the traction's slope grows with the weight: the stiffness overflows, refused as such
-    ("mass-huge", "[vehicle]\nmass = 1.7e308\n", "vehicle.jw",
-     ["inf RK4 substeps per simulated second", "a larger jw"]),
+    # the weight itself overflows (before, the stiffness it makes was blamed on jw)
+    ("mass-huge", "[vehicle]\nmass = 1.7e308\n", "vehicle.mass",
+     ["makes the weight M g non-finite"]),
+    # finite keys whose products are not: the plants would divide inf by inf at rest
+    ("drag-huge", "[vehicle]\ncd = 1e308\n", "vehicle.cd",
+     ["drag coefficient 0.5 rho Cd A) non-finite"]),
+    ("cohesion-huge", "[terrain]\nc = 1e308\n", "terrain.c",
+     ["the traction's peak Kr (A c + W tan phi) non-finite"]),
+    ("shear-tiny", "[terrain]\nkw = 1e-320\n", "terrain.kw",
+     ["the traction's slope L / Kw non-finite"]),
+    ("bekker-huge", "[terrain]\nkc = 1e308\n", "terrain.kc",
+     ["the compaction resistance (of Bekker's kc, kphi and n) non-finite"]),
     ("radius-tiny", "[vehicle]\nr = 5e-324\n", "vehicle.r",
      ["r / Jw = 0", "positive and finite"]),
     ("seed", "[sensors]\nseed = -1\n", "sensors.seed", [">= 0"]),

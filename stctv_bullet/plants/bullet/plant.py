@@ -42,7 +42,7 @@ from ...terrain import ShearHistory, TerrainModel, TrackShear, slip_ratio
 from ..base import PlantDivergence, PlantState
 from .engine_import import import_pybullet
 from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
-from .urdf import SIDES, VehicleLayout, urdf_text
+from .urdf import SIDES, VehicleLayout, check_buildable, urdf_text
 
 pb = import_pybullet()
 
@@ -94,8 +94,8 @@ class BulletPlant:
         "pitch": "rad (nose up > 0)",
         "roll": "rad (left side up > 0)",
         "yaw": "rad (counter-clockwise from +x)",
-        "load_front": "N (front two road-wheel pairs)",
-        "load_rear": "N (rear two road-wheel pairs)",
+        "load_front": "N (front two road-wheel pairs; the front half of fewer than four a side)",
+        "load_rear": "N (rear two road-wheel pairs; the rear half of fewer than four a side)",
         "load_total": "N (all road wheels)",
         "traction_uniform": "N (the traction the same shear slips give with the wheels' total "
                             "load spread evenly, the paper's pressure; = traction in the "
@@ -111,6 +111,7 @@ class BulletPlant:
         self._terrain = scenario.terrain
         self._dt = scenario.run.dt
         self._heading = math.radians(heading_deg)
+        check_buildable(scenario)  # before a server starts: nothing to close on an error
         self._layout = VehicleLayout(scenario.vehicle)
         self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
         if self._client < 0:
@@ -136,8 +137,11 @@ class BulletPlant:
         # the shear takes each side's loads in station order, which must be front to back.
         if [st.index for st in stations] != list(range(n)) * len(SIDES):
             raise AssertionError("road-wheel stations are not ordered front to back")
-        self._front_slots = [i for i, st in enumerate(stations) if st.index < 2]
-        self._rear_slots = [i for i, st in enumerate(stations) if st.index >= n - 2]
+        # Two pairs each, or the front and rear halves of fewer than four wheels a side (the
+        # middle one of an odd count in neither), so that no wheel is counted twice.
+        pairs = min(2, n // 2)
+        self._front_slots = [i for i, st in enumerate(stations) if st.index < pairs]
+        self._rear_slots = [i for i, st in enumerate(stations) if st.index >= n - pairs]
         self._k_bar = v.torsion_stiffness
         self._neutral = lay.torsion_neutral_angle
         self._half_gauge = 0.5 * v.gauge

@@ -30,7 +30,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...params import GRAVITY, VehicleParams
+from ...params import GRAVITY, Scenario, VehicleParams
+from ...scenario import ScenarioError
 
 #: The committed URDF of the default vehicle.
 ASSET_PATH = Path(__file__).resolve().parents[3] / "assets" / "m113" / "m113.urdf"
@@ -209,6 +210,34 @@ class VehicleLayout:
         if share < 0.0:
             raise ValueError(f"running gear alone exceeds jw = {v.jw} kg m^2")
         return share
+
+    def problems(self) -> list[tuple[str, str]]:
+        """What keeps this vehicle from being built as a multibody: (``[vehicle]`` key, what
+        is wrong) pairs, none for a vehicle the engine can build.
+
+        The multibody's bodies must add up to ``mass`` and ``jw`` with a belt of positive
+        mass and spin inertia, and its hull must have a height: otherwise the URDF would hold
+        a negative mass or inertia, and Bullet runs it without a word (a sprocket of
+        -7 kg m^2 at ``jw = 1`` holds the vehicle still under full torque).
+        """
+        v = self.vehicle
+        found = []
+        heavy = v.hull_mass + 2.0 * self.running_gear_mass_per_side
+        if v.mass < heavy:
+            problem = (f"{v.mass:g} kg is less than the multibody's hull and running gear "
+                       f"weigh ({heavy:.6g} kg, without track belts)")
+            found.append(("mass", problem))
+        gear = (self.referred_inertia_without_sprocket_link() + v.sprocket_spin_inertia
+                + v.sprocket_axle_inertia)
+        if v.jw < gear:
+            problem = (f"{v.jw:g} kg m^2 is less than the multibody's running gear alone gives "
+                       f"its sprocket ({gear:.6g} kg m^2, without the belt)")
+            found.append(("jw", problem))
+        if self.hull_box_height <= 0.0:
+            problem = (f"{v.ground_clearance:g} m is not below the hull's roof "
+                       f"(hull_roof_height {v.hull_roof_height:g} m)")
+            found.append(("ground_clearance", problem))
+        return found
 
     def arm_centre_of_mass(self, station: WheelStation) -> Vector:
         """Arm's centre of mass (m): midway between pivot and wheel centre."""
@@ -454,5 +483,19 @@ def write_urdf(path: Path = ASSET_PATH, vehicle: VehicleParams | None = None) ->
     return path
 
 
+def check_buildable(scenario: Scenario) -> None:
+    """Raise :class:`~stctv_bullet.scenario.ScenarioError` for a scenario whose vehicle the
+    bullet engine cannot build (:meth:`VehicleLayout.problems`, the first one), naming its
+    file and ``[vehicle]`` key; the analytic engine, which has no running gear, can run it."""
+    problems = VehicleLayout(scenario.vehicle).problems()
+    if problems:
+        key, problem = problems[0]
+        raise ScenarioError(scenario.source or "<scenario>",
+                            f"{problem}: the bullet engine cannot build this vehicle (the "
+                            "analytic engine can run it)",
+                            "vehicle", key)
+
+
 if __name__ == "__main__":  # pragma: no cover - a maintenance command
     print(write_urdf())
+
