@@ -11,7 +11,7 @@ from conftest import analytic_run, shipped
 from stctv_bullet.loop import run_closed_loop
 from stctv_bullet.params import TERRAIN_PRESETS, InitialState, VehicleParams
 from stctv_bullet.plants.analytic import AnalyticPlant
-from stctv_bullet.terrain import peak_slip, sprocket_friction
+from stctv_bullet.terrain import motion_resistance, peak_slip, sprocket_friction, tractive_force
 
 #: Peak slip of frozen_snow (0.20 by its calibration, PHYSICS section 5; test_terrain checks it).
 PEAK = peak_slip(VehicleParams(), TERRAIN_PRESETS["frozen_snow"])
@@ -53,6 +53,18 @@ def test_steady_state_at_the_peak() -> None:
     window = (cols["t"] >= 1.0) & (cols["t"] <= 2.0)
     assert np.mean(cols["torque"][window]) == pytest.approx(5_550.0, abs=25.0)
     assert np.mean(cols["accel"][window]) == pytest.approx(2.8, abs=0.05)
+    # Exactly, from eq. 2-3 on the surface i = i_d (so vt' = va' / (1 - i_d)):
+    # va' = (H(i_d) - R(va)) / M and T = (Jw / r) vt' + Tw(vt) + r H(i_d) / 2 (measured:
+    # 0.014 N m and 5e-9 m/s^2 from the simulated means).
+    scenario = shipped("accel_frozen_snow", True)
+    v, snow = scenario.vehicle, scenario.terrain
+    i_d = scenario.controller.slip_target
+    traction = tractive_force(i_d, v.weight, v, snow)
+    accel = (traction - motion_resistance(cols["va"][window], v, snow)) / v.mass
+    torque = (v.jw / v.r) * accel / (1.0 - i_d) + sprocket_friction(cols["vt"][window], v) \
+        + v.r * traction / 2.0
+    assert np.mean(cols["accel"][window]) == pytest.approx(np.mean(accel), rel=1e-6)
+    assert np.mean(cols["torque"][window]) == pytest.approx(np.mean(torque), rel=1e-5)
 
 
 def test_uncontrolled_drive_spins_into_the_unstable_region() -> None:
@@ -60,8 +72,18 @@ def test_uncontrolled_drive_spins_into_the_unstable_region() -> None:
     after = cols["t"] >= 1.0
     assert np.all(cols["slip"][after] > PEAK + 0.1)  # past the peak and staying there
     assert cols["slip"][-1] == pytest.approx(0.57, abs=0.01)  # PHYSICS section 7: ~0.57
-    # beyond the peak the traction falls as the slip grows: the unstable branch
-    assert cols["traction"][-1] < np.max(cols["traction"])
+    # Beyond the peak the traction falls as the slip grows, the unstable branch: on every
+    # step after 1 s the two move in opposite directions, and the traction the run passed
+    # through at its most is the peak's.
+    slip_steps, traction_steps = np.diff(cols["slip"][after]), np.diff(cols["traction"][after])
+    moving = np.abs(slip_steps) > 1e-12
+    assert moving.sum() > 3_000
+    assert np.all(np.sign(slip_steps[moving]) == -np.sign(traction_steps[moving]))
+    scenario = shipped("accel_frozen_snow_no_tc", True)
+    v, snow = scenario.vehicle, scenario.terrain
+    assert np.max(cols["traction"]) == pytest.approx(tractive_force(PEAK, v.weight, v, snow),
+                                                     rel=1e-4)
+    assert cols["traction"][-1] < 0.92 * np.max(cols["traction"])  # measured 0.897
 
 
 def test_uncontrolled_brake_locks_the_track() -> None:
@@ -199,8 +221,9 @@ def test_start_from_rest_with_little_torque_is_not_held_by_the_integrator(
     fine_scenario = replace(scenario, run=replace(scenario.run, dt=0.00025))
     fine = run_closed_loop(fine_scenario, AnalyticPlant(fine_scenario), "analytic")
     assert coarse.summary()["final_speed"] > 5.0
+    # Measured 5.4e-5 to 6.8e-5 apart; a start held at rest for a while would be percents.
     assert coarse.summary()["final_speed"] == pytest.approx(fine.summary()["final_speed"],
-                                                            rel=1e-3)
+                                                            rel=2e-4)
 
 
 @pytest.mark.parametrize("duration", [0.0015, 0.0025, 0.043, 0.0035, 1.0])

@@ -33,8 +33,8 @@ from stctv_bullet.terrain import (
     tractive_force,
 )
 
-#: The bar for "identical to a single run" (the batch is in fact bit-identical).
-REL = 1e-12
+#: The bar for "identical to a single run": none, the batch is bit-identical (README).
+REL = 0.0
 
 
 def single(scenario: Scenario):

@@ -20,7 +20,7 @@ from stctv_bullet.plants.base import PlantDivergence, PlantState
 from stctv_bullet.plants.bullet import BulletPlant
 from stctv_bullet.plants.bullet.slip import critical_slip_damping_time, relaxed_slip_step
 from stctv_bullet.plants.bullet.urdf import ASSET_PATH, VehicleLayout, urdf_text
-from stctv_bullet.terrain import slip_ratio, sprocket_friction, tractive_force
+from stctv_bullet.terrain import motion_resistance, slip_ratio, sprocket_friction, tractive_force
 
 pytestmark = pytest.mark.bullet
 
@@ -128,14 +128,14 @@ def test_traction_at_forced_slip_matches_the_closed_form(heading_deg: float) -> 
                 f"heading {heading_deg:4.1f} deg, slip {target_slip}: H = {state.traction:.1f} N, "
                 f"closed form {expected:.1f} N ({state.traction / expected - 1:+.2e})"
             )
-            # Equal wheel loads (measured spread 1.4e-4 of a wheel's share); H within 2e-4
+            # Equal wheel loads (measured spread 1.4e-4 of a wheel's share); H within 1e-4
             # (the issue: 1 %; measured 7e-6 to 3.7e-5, the shear's build-up not quite done).
             assert max(loads) - min(loads) < 1e-3 * WEIGHT / 10
-            assert state.traction == pytest.approx(expected, rel=2e-4)
+            assert state.traction == pytest.approx(expected, rel=1e-4)
             # The reaction reaches the sprockets through the wheels and gears, and Bullet adds
             # no longitudinal friction of its own: the holding motors carry exactly r H / 2.
             for motor in plant.sprocket_motor_torques():
-                assert motor == pytest.approx(VEHICLE.r * expected / 2.0, rel=2e-4)  # 2.6e-5
+                assert motor == pytest.approx(VEHICLE.r * expected / 2.0, rel=1e-4)  # 2.6e-5
             # Along the heading, no sideways drift or grip.
             lin = pb.getBaseVelocity(plant._body, physicsClientId=plant._client)[0]
             heading = math.radians(heading_deg)
@@ -295,8 +295,10 @@ def test_a_brake_never_turns_a_track_backwards() -> None:
         plant = make_plant(scenario)
         try:
             theta_max = 0.0
+            speeds = []
             for _ in range(1500):
                 state = plant.advance(-10_000.0, -10_000.0, 1)
+                speeds.append(state.va)
                 for vt, theta in ((state.vt_left, state.theta_left), (state.vt_right, state.theta_right)):
                     assert vt > -1e-3, name
                     theta_max = max(theta_max, theta)
@@ -304,7 +306,15 @@ def test_a_brake_never_turns_a_track_backwards() -> None:
             # The brake has locked the tracks and holds them while the hull slides or rests.
             assert abs(state.vt_left) < 1e-3 and abs(state.vt_right) < 1e-3
             if scenario is moving:
-                assert state.va < 4.0  # the locked tracks slow the vehicle (slip -1)
+                # The locked tracks (slip -1) slow the vehicle at the locked traction and the
+                # resistance: (|H(-1)| + R) / M, at the mean speed of 0.5-1.5 s (measured
+                # 2.973 against 2.935 m/s^2: +1.3 %, the front-heavy load transfer).
+                v = scenario.vehicle
+                deceleration = speeds[499] - speeds[1499]  # over 1.0 s
+                mean_speed = float(np.mean(speeds[499:1500]))
+                expected = (abs(tractive_force(-1.0, v.weight, v, scenario.terrain))
+                            + motion_resistance(mean_speed, v, scenario.terrain)) / v.mass
+                assert deceleration == pytest.approx(expected, rel=0.04)
         finally:
             plant.close()
 
@@ -440,6 +450,61 @@ def test_leaving_the_ground_stops_the_run() -> None:
             plant.advance(0.0, 0.0, 1000)
     finally:
         plant.close()
+
+
+@pytest.mark.parametrize("axis", ["roll", "pitch"])
+def test_a_vehicle_that_turns_over_stops_the_run(axis: str) -> None:
+    """Past 45 degrees of roll or pitch the run stops with the angle; at 40 it goes on."""
+    for degrees, stops in ((40.0, False), (50.0, True)):
+        plant = make_plant()
+        try:
+            c, body = plant._client, plant._body
+            pos, _ = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+            angle = math.radians(degrees)
+            euler = (angle, 0.0, 0.0) if axis == "roll" else (0.0, -angle, 0.0)  # nose up
+            pb.resetBasePositionAndOrientation(body, (pos[0], pos[1], pos[2] + 2.0),
+                                               pb.getQuaternionFromEuler(euler),
+                                               physicsClientId=c)
+            if stops:
+                with pytest.raises(PlantDivergence, match=rf"turned over \(.*{axis} 50\.0 deg"):
+                    plant.advance(0.0, 0.0, 1)
+            else:
+                state = plant.advance(0.0, 0.0, 1)
+                assert math.degrees(abs(state.extra[axis])) == pytest.approx(40.0, abs=0.1)
+        finally:
+            plant.close()
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_the_accelerometer_reads_gravity_along_the_pitched_hull(name: str) -> None:
+    """The specific force along the hull's axis: its mean over 2-4 s is the hull's
+    acceleration plus g sin(pitch), which the pitch of a driving (nose up) or braking (nose
+    down) hull puts into it (measured within 2-3 %)."""
+    cols = bullet_run(name, True).trajectory.as_dict()
+    window = (cols["t"] >= 2.0) & (cols["t"] <= 4.0)
+    t, va = cols["t"][window], cols["va"][window]
+    acceleration = (va[-1] - va[0]) / (t[-1] - t[0])
+    gravity = GRAVITY * float(np.mean(np.sin(cols["pitch"][window])))
+    assert abs(gravity) > 0.1  # m/s^2: enough pitch to tell
+    assert np.sign(gravity) == (1.0 if name.startswith("accel") else -1.0)
+    assert float(np.mean(cols["accel"][window])) - acceleration == pytest.approx(gravity, rel=0.1)
+
+
+def test_the_multibody_at_240_hz_gives_the_1_khz_result() -> None:
+    """240 Hz physics and control (README, "Engine settings": -0.02 %): the final speed of the
+    5 s start with realistic sensors within 0.1 % of the default 1 kHz run's."""
+    from stctv_bullet.loop import run_closed_loop
+
+    scenario = shipped("accel_frozen_snow", False)
+    coarse = dataclasses.replace(scenario, run=RunParams(duration=scenario.run.duration,
+                                                         dt=1.0 / 240.0, control_rate=240.0))
+    plant = make_plant(coarse)
+    try:
+        result = run_closed_loop(coarse, plant, "bullet")
+    finally:
+        plant.close()
+    reference = bullet_run("accel_frozen_snow", False).summary()["final_speed"]
+    assert result.summary()["final_speed"] == pytest.approx(reference, rel=1e-3)
 
 
 # ---- against the paper's model -----------------------------------------------------------------

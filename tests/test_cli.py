@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, analytic_run
 from stctv_bullet.cli import main
 from stctv_bullet.results import COLUMN_UNITS, read_csv
 
@@ -809,6 +809,86 @@ def test_sweep_notes_how_many_runs_the_model_estimate_concerns(tmp_path: Path, c
                  "--set", "scenario.duration=0.05", "--out", str(tmp_path / "s.csv")]) == 0
     notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
     assert len(notes) == 1 and ": 1 of 2 runs: " in notes[0]
+
+
+@pytest.mark.parametrize("command, engine_args, noted", [
+    ("run", ["--engine", "analytic"], True),
+    ("sweep", [], True),  # the analytic engine
+    ("run", ["--engine", "bullet"], False),
+])
+def test_per_side_is_noted_where_the_tracks_are_one(command: str, engine_args: list[str],
+                                                    noted: bool, tmp_path: Path, capsys) -> None:
+    """The analytic engine has one track: ``per_side`` changes nothing there, and says so."""
+    out = ["--out", str(tmp_path / ("s.csv" if command == "sweep" else "run"))]
+    per_side = "controller.per_side=true" + (",false" if command == "sweep" else "")
+    assert main([command, *engine_args, *out, "--set", "scenario.duration=0.02",
+                 "--set", per_side]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
+    if noted:
+        assert len(notes) == 1 and "per_side = true" in notes[0] and "tracks are one" in notes[0]
+        assert (": 1 of 2 runs: " in notes[0]) == (command == "sweep")
+    else:
+        assert notes == []
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "--engine", "bullet", "--set", "vehicle.jw=1"],
+    ["compare", "--set", "vehicle.jw=1"],
+    ["sweep", "--engine", "bullet", "--set", "vehicle.jw=77,1"],
+])
+def test_a_vehicle_the_multibody_cannot_be_is_refused_before_anything_runs(
+        command: list[str], tmp_path: Path, capsys) -> None:
+    out = tmp_path / ("s.csv" if command[0] == "sweep" else "out")
+    assert main([*command, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "[vehicle] jw: 1 kg m^2" in err[0]
+    assert "the bullet engine cannot build this vehicle" in err[0] and "from --set" in err[0]
+    assert not out.exists()
+
+
+def test_a_results_file_that_cannot_be_written_after_the_run_is_one_line(
+        tmp_path: Path, capsys, monkeypatch) -> None:
+    """The folder was proved writable before the run; a disk that fills up during it ends
+    the command with one line naming the file, exit 1, and the run's numbers printed."""
+    from stctv_bullet import runner
+
+    def full_disk(result, out_dir, plot=True):
+        raise OSError(28, "No space left on device", str(Path(out_dir) / "trajectory.csv"))
+
+    monkeypatch.setattr(runner, "write_run", full_disk)
+    assert main(["run", "--engine", "analytic", "--out", str(tmp_path / "r"),
+                 "--set", "scenario.duration=0.05"]) == 1
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    expected = (f"error: {tmp_path / 'r' / 'trajectory.csv'}: cannot write it (No space left "
+                "on device); what was written before is listed above")
+    assert err == [expected]
+    assert "final speed" in captured.out
+
+
+def test_a_slope_too_stiff_to_integrate_names_the_terrain_set_that_made_it(
+        tmp_path: Path, capsys) -> None:
+    """The file's jw is the reference one; the --set of the snow made the slope steep."""
+    assert main(["run", "--engine", "analytic", "--out", str(tmp_path / "r"),
+                 "--set", "terrain.kw=1e-9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "RK4 substeps per simulated second" in err[0]
+    assert err[0].endswith("(from --set 'terrain.kw=1e-9')") and "terrain.kw" in err[0]
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_results_folder_never_mixes_two_runs(tmp_path: Path) -> None:
+    """A run written without its plot (stopped while plotting, or with no rows to plot) must
+    not leave the previous run's plot beside its own table."""
+    from stctv_bullet.runner import write_run
+
+    out = tmp_path / "r"
+    assert main(["run", "--engine", "analytic", "--out", str(out),
+                 "--set", "scenario.duration=0.05"]) == 0
+    assert (out / "plot.png").is_file()
+    written = write_run(analytic_run("accel_frozen_snow", True), out, plot=False)
+    assert sorted(path.name for path in written) == ["summary.json", "trajectory.csv"]
+    assert sorted(path.name for path in out.iterdir()) == ["summary.json", "trajectory.csv"]
 
 
 def test_commands_that_draw_nothing_do_not_import_matplotlib() -> None:

@@ -72,8 +72,9 @@ def test_load_transfer_explains_the_default_engines_difference(name: str, ideal:
     assert abs(estimate["expected_relative_diff"]) > 0.015  # the effect is there to measure
     assert measured == pytest.approx(estimate["expected_relative_diff"], abs=0.015)
     if shipped(name).controller.enabled:
-        # the controller holds the same slip on both plants
-        assert m["slip_mean_abs_diff_after_1s"] <= 0.02
+        # The controller holds the same slip on both plants: the bound is 0.02;
+        # measured 0.0013-0.0025 (README, "How the two engines compare").
+        assert m["slip_mean_abs_diff_after_1s"] <= 0.005
     # Sensor placement: the radar's mount runs up to 0.06-0.1 m/s apart from the centre of mass
     # while the hull pitches, but after the first second it shifts the slip by 5e-5 to 5e-4.
     placement = m["sensor_placement"]
@@ -112,10 +113,11 @@ def test_difference_breakdown_closes_on_the_momentum_balance(name: str, ideal: b
     else:
         bound = speed_bound * breakdown["common_time"]
     assert abs(breakdown["residual"]) <= bound
-    # The load transfer carries the difference; all the rest stays within the 3 %.
+    # The load transfer carries the difference; all the rest stays well within the issue's
+    # 3 %: measured -0.65 to +0.35 % with realistic sensors, within 0.75 % with ideal ones.
     relative = breakdown["relative"]["terms"]
     assert abs(relative["load_transfer"]) > 0.01
-    assert abs(breakdown["relative"]["measured"] - relative["load_transfer"]) <= 0.03
+    assert abs(breakdown["relative"]["measured"] - relative["load_transfer"]) <= 0.0125
     # ... with the quasi-static pitch model's sign. Below the peak the rear of the contact,
     # sheared furthest, does the most: loaded when driving (more traction), unloaded when
     # braking (less braking force, a longer stop); beyond the peak (the spinning drive, the
@@ -179,9 +181,19 @@ def test_closed_loop_is_stable_on_the_stiff_literature_snow() -> None:
     scenario = replace(scenario, terrain=TERRAIN_PRESETS["snow_literature"],
                        terrain_preset="snow_literature",
                        controller=replace(scenario.controller, slip_target="peak"))
-    m = compare_metrics(run_scenario(scenario, "analytic"), run_scenario(scenario, "bullet"))
-    assert m["slip_mean_abs_diff_after_1s"] <= 0.02
-    assert abs(m["metrics"]["final_speed"]["relative_diff"]) <= 0.03
+    bullet = run_scenario(scenario, "bullet")
+    m = compare_metrics(run_scenario(scenario, "analytic"), bullet)
+    # The bound is 0.02, which is larger than this target (0.0176): measured 0.00044.
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.002
+    assert abs(m["metrics"]["final_speed"]["relative_diff"]) <= 0.025  # measured -1.50 %
+    # Stable, not only on average: the slip holds its target with little spread, and the
+    # torque does not swing down to nothing as in the oscillation (measured after 2 s: mean
+    # 0.017540 against 0.017564, std 1.5e-4, torque at least 5 201 N m).
+    cols = bullet.trajectory.as_dict()
+    late = cols["t"] > 2.0
+    assert float(np.mean(cols["slip"][late])) == pytest.approx(bullet.slip_target, abs=5e-4)
+    assert float(np.std(cols["slip"][late])) < 1e-3
+    assert float(np.min(cols["torque"][late])) > 4_000.0
 
 
 def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, capsys) -> None:
@@ -283,7 +295,7 @@ def test_the_shear_history_changes_the_start_not_the_load_transfer(name: str) ->
     assert terms["history"]["load_transfer"] == pytest.approx(
         terms["relaxation"]["load_transfer"], abs=0.005)
     if shipped(name).controller.enabled:
-        assert history["slip_mean_abs_diff_after_1s"] <= 0.02
+        assert history["slip_mean_abs_diff_after_1s"] <= 0.005  # the bound: 0.02
     if name == "accel_frozen_snow":
         assert terms["history"]["slip_history"] < -0.03
         assert terms["relaxation"]["slip_history"] > -0.01

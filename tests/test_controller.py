@@ -171,6 +171,86 @@ def test_control_period_holds_the_torque() -> None:
     """At 100 Hz control on a 1 kHz plant the torque changes once every 10 steps."""
     scenario = shipped("accel_frozen_snow", ideal=True)
     scenario = replace(scenario, run=RunParams(duration=1.0, dt=0.001, control_rate=100.0))
-    cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+
+    class Recording(AnalyticPlant):
+        def advance(self, torque_left, torque_right, steps):
+            calls.append((torque_left, torque_right, steps))
+            return super().advance(torque_left, torque_right, steps)
+
+    calls: list[tuple[float, float, int]] = []
+    cols = run_closed_loop(scenario, Recording(scenario), "analytic").trajectory.as_dict()
     assert len(cols["t"]) == 101
     np.testing.assert_allclose(np.diff(cols["t"]), 0.01, rtol=1e-9)
+    # One advance a tick, of ten physics steps, holding the row's torque on both sides.
+    assert len(calls) == 100 and all(steps == 10 for _, _, steps in calls)
+    np.testing.assert_array_equal([left for left, _, _ in calls], cols["torque"][:-1])
+    np.testing.assert_array_equal([right for _, right, _ in calls], cols["torque"][:-1])
+    # The same torques held step by step give the same speeds, bit for bit.
+    replay = AnalyticPlant(scenario)
+    replay.reset()
+    for k, (torque, _, _) in enumerate(calls):
+        for _ in range(10):
+            state = replay.advance(torque, torque, 1)
+        assert state.va == cols["va"][k + 1]
+
+
+# ---- a sliding surface for each track ([controller] per_side) --------------------------------
+def test_per_side_law_gives_each_track_its_own_surface_and_command() -> None:
+    """Each side's S is eq. 1 on its own encoder; inside the layer the commands differ by
+    c_s kbar (sat(S_left/Phi) - sat(S_right/Phi)), c_s = Jw / ((1 - i_d) r), kbar = lam Phi:
+    the track that slips more gets less torque, and the command is their mean."""
+    from stctv_bullet.sensors import Measurements
+
+    lam, eta = 8.0, 16_000.0
+    scenario = unlimited("accel_frozen_snow", 10.0, 12.5, per_side=True, lam=lam, eta=eta,
+                         phi0=0.5)
+    v = scenario.vehicle
+    ctrl = StctvController(scenario)
+    va, omega_left, omega_right = 10.0, 12.6 / v.r, 12.4 / v.r  # left slips more
+    out = ctrl.update(Measurements(t=0.0, omega_left=omega_left, omega_right=omega_right,
+                                   ground_speed=va, accel=2.0))
+    i_d = 0.2
+    s_left, s_right = ((1.0 - i_d) * omega * v.r - va for omega in (omega_left, omega_right))
+    assert out.side_surfaces == pytest.approx((s_left, s_right), rel=1e-12)
+    # both inside the layer (|S| < Phi = 0.5)
+    assert abs(s_left) < 0.5 and abs(s_right) < 0.5
+    left, right = out.side_commands
+    gain = v.jw / ((1.0 - i_d) * v.r) * lam * 0.5
+    assert left - right == pytest.approx(-gain * (s_left - s_right) / 0.5, rel=1e-9)
+    assert left < right
+    assert out.torque_cmd == 0.5 * (left + right)
+    # the mean surface: S is linear in vt here, so the mean slip's S is the sides' mean
+    assert out.s == pytest.approx(0.5 * (s_left + s_right), rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_per_side_on_the_one_track_analytic_plant_is_the_common_command_bit_for_bit(
+        name: str) -> None:
+    """Both encoders of the analytic plant read one track: each side's command is the common
+    one exactly, and the run's table is the paper's, with the four per-side columns added."""
+    scenario = shipped(name, ideal=False)
+    common = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+    sided = replace(scenario, controller=replace(scenario.controller, per_side=True))
+    per_side = run_closed_loop(sided, AnalyticPlant(sided), "analytic").trajectory.as_dict()
+    assert list(per_side) == [*common, "torque_left", "torque_right", "s_left", "s_right"]
+    for column, values in common.items():
+        np.testing.assert_array_equal(per_side[column], values, err_msg=column)
+    for side in ("left", "right"):
+        np.testing.assert_array_equal(per_side[f"torque_{side}"], common["torque"])
+        np.testing.assert_array_equal(per_side[f"s_{side}"], common["s"])
+
+
+def test_below_the_release_speed_the_braking_driver_takes_over() -> None:
+    """Anti-lock below ``brake_release_speed`` (0.5 m/s of estimated ground speed) hands the
+    driver's brake back, as anti-lock systems do: every row below it is the driver's, every
+    row above the controller's, and the track then locks."""
+    from conftest import analytic_run
+
+    result = analytic_run("brake_frozen_snow", True)
+    cols = result.trajectory.as_dict()
+    release = result.scenario.controller.brake_release_speed
+    below = cols["va_meas"] < release
+    assert below.sum() > 50  # the last part of the stop (measured 152 rows)
+    assert np.all(cols["tc_active"][below] == 0.0) and np.all(cols["tc_active"][~below] == 1.0)
+    np.testing.assert_array_equal(cols["torque_cmd"][below], result.scenario.driver.torque)
+    assert cols["slip"][below].min() == -1.0

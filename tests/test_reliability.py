@@ -236,7 +236,9 @@ def test_long_analytic_run_memory_flat_and_energy_conserved() -> None:
     growth = samples[-1] - samples[1]
     assert growth < table_growth + 2_000_000, [s // 1000 for s in samples]
     work, balance = energy_balance(result.trajectory.as_dict(), scenario.vehicle)
-    assert work == pytest.approx(balance, rel=5e-3)
+    # Measured 3.6e-11 over 300 s (1.7e-8 over 5 s): a loss term left out of the balance,
+    # the sprocket friction's ~1 % of the work, say, would be 1e4 times the bound.
+    assert work == pytest.approx(balance, rel=1e-6)
 
 
 @pytest.mark.slow
@@ -269,7 +271,10 @@ def test_long_engine_run_memory_flat_and_gears_hold() -> None:
     growth = samples[-1] - samples[1]
     assert growth < (120_000 - 20_000) * row_bytes + 2_000_000, [s // 1000 for s in samples]
     gear_error = result.trajectory.column("gear_error_max")
-    assert np.max(gear_error) < 0.1 * scenario.bullet.gear_error_max
-    # no drift: the worst error of the last 20 s is no larger than that of the first 100 s
     t = result.trajectory.column("t")
-    assert np.max(gear_error[t > 100.0]) <= max(np.max(gear_error[t <= 100.0]), 1e-6)
+    # Measured: 4.6e-7 rad at worst, in the start (the bound that stops a run is 0.05 rad).
+    assert np.max(gear_error) < 1e-6
+    # No drift: the worst error of the last 20 s is no larger than twice that of 20-40 s,
+    # both long after the start (measured 3.9e-8 rad in the last 20 s).
+    early = (t > 20.0) & (t <= 40.0)
+    assert np.max(gear_error[t > 100.0]) <= 2.0 * np.max(gear_error[early])

@@ -5,8 +5,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
-from stctv_bullet.results import Trajectory, format_number, read_csv
+from stctv_bullet.results import (
+    Trajectory,
+    format_number,
+    read_csv,
+    settling_band,
+    settling_time,
+)
 
 
 def _table(rows: np.ndarray) -> Trajectory:
@@ -49,3 +56,27 @@ def test_non_finite_values_are_written_as_python_reads_them(tmp_path) -> None:
 
 def test_empty_table_is_its_header() -> None:
     assert Trajectory({"t": "s", "va": "m/s"}, capacity=3).csv_text() == "t,va\n"
+
+
+def test_the_settling_band_is_a_tenth_of_a_small_target() -> None:
+    """0.02 about the paper's 0.2 and above; a tenth of the target below, so that a start at
+    slip 0 is outside it on the stiff snow (peak 0.018); never narrower than 0.001."""
+    assert settling_band(0.2) == 0.02 and settling_band(-0.5) == 0.02
+    assert settling_band(0.0175) == 0.1 * 0.0175 and settling_band(-0.0175) == 0.1 * 0.0175
+    assert settling_band(0.0) == 0.001
+    np.testing.assert_array_equal(settling_band(np.array([0.2, -0.0175, 0.0])),
+                                  [0.02, 0.1 * 0.0175, 0.001])
+    t = np.arange(5) * 0.1
+    # A stiff snow's start: 0 slip is 0.0175 from the target, far outside its band.
+    assert settling_time(t, np.array([0.0, 0.01, 0.017, 0.0176, 0.0175]), 0.0175) == 0.2
+    assert settling_time(t, np.array([0.0, 0.1, 0.19, 0.21, 0.2]), 0.2) == 0.2
+
+
+def test_a_failed_atomic_write_names_its_target_not_the_temporary_file(tmp_path) -> None:
+    from stctv_bullet.results import atomic_write_text
+
+    target = tmp_path / "gone" / "trajectory.csv"
+    with pytest.raises(FileNotFoundError) as err:
+        atomic_write_text(target, "t\n0\n")
+    assert err.value.filename == str(target)
+    assert not target.parent.exists()

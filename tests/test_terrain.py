@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -123,8 +124,13 @@ def test_peak_slip() -> None:
                                                  * SNOW.c + W * SNOW.tan_phi) / W, rel=1e-3)
     assert h(peak) > h(peak - 1e-3) and h(peak) > h(peak + 1e-3)
     assert h(1.0) / h(peak) == pytest.approx(0.85, abs=0.005)
-    literature = peak_slip(VEHICLE, TERRAIN_PRESETS["snow_literature"])
+    literature_snow = TERRAIN_PRESETS["snow_literature"]
+    literature = peak_slip(VEHICLE, literature_snow)
     assert 0.015 < literature < 0.025  # "near 2 % slip"
+    # The same snow but for Kw: the peak's u* = i* L / Kw depends on Kr alone, so the peak
+    # slip scales with Kw exactly (measured to 2e-9).
+    assert dataclasses.replace(literature_snow, kw=SNOW.kw) == SNOW
+    assert literature / peak == pytest.approx(literature_snow.kw / SNOW.kw, rel=1e-6)
 
 
 def test_traction_is_odd_and_linear_at_small_slip() -> None:
