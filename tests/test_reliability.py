@@ -272,7 +272,8 @@ def test_long_engine_run_memory_flat_and_gears_hold() -> None:
     assert growth < (120_000 - 20_000) * row_bytes + 2_000_000, [s // 1000 for s in samples]
     gear_error = result.trajectory.column("gear_error_max")
     t = result.trajectory.column("t")
-    # Measured: 4.6e-7 rad at worst, in the start (the bound that stops a run is 0.05 rad).
+    # Measured: 4.6e-7 rad at worst, in the first row (the bound that stops a run is 0.05
+    # rad), below 5e-8 rad after 5 s.
     assert np.max(gear_error) < 1e-6
     # No drift: the worst error of the last 20 s is no larger than twice that of 20-40 s,
     # both long after the start (measured 3.9e-8 rad in the last 20 s).
