@@ -781,6 +781,9 @@ class _Statistics:
         self.prev_va, self.prev_dist = nan.copy(), nan.copy()
         self.best_abs = np.full(lanes, -1.0)
         self.best_slip = nan.copy()
+        # The same over the controlled rows only (controlled_max_slip).
+        self.held_best_abs = np.full(lanes, -1.0)
+        self.held_best_slip = nan.copy()
         # Settling over the controlled rows (results.settling_time):
         self.any_controlled = np.zeros(lanes, dtype=bool)
         self.first_controlled_t = nan.copy()
@@ -819,6 +822,9 @@ class _Statistics:
                     self.any_controlled[:] = True
                     self.all_controlled_once = True
                 self.final_slip = slip
+                held_larger = size > self.held_best_abs
+                self.held_best_abs = np.maximum(size, self.held_best_abs)
+                self.held_best_slip = np.where(held_larger, slip, self.held_best_slip)
                 return
         else:
             self.rows += active
@@ -832,6 +838,9 @@ class _Statistics:
                                            self.first_controlled_t)
         self.any_controlled |= controlled
         self.final_slip = np.where(controlled, slip, self.final_slip)
+        held_larger = controlled & (size > self.held_best_abs)
+        self.held_best_abs = np.where(held_larger, size, self.held_best_abs)
+        self.held_best_slip = np.where(held_larger, slip, self.held_best_slip)
 
     def stop(self, stopped: np.ndarray) -> None:
         """Record where the runs that stopped on this row came to rest."""
@@ -866,6 +875,8 @@ class _Statistics:
             "slip_target": target,
             "settling_time": settling,
             "final_slip": float(self.final_slip[lane]) if self.any_controlled[lane] else None,
+            "controlled_max_slip": (float(self.held_best_slip[lane])
+                                    if self.any_controlled[lane] else None),
         }
         if braking:
             stop_time, stop_distance = self.stop_time.get(lane, (None, None))

@@ -157,6 +157,7 @@ def _print_summary(result: RunResult) -> None:
         ("final speed", m["final_speed"], "m/s"),
         ("distance", m["distance"], "m"),
         ("max slip", m["max_slip"], "-"),
+        ("max slip, TC", m["controlled_max_slip"], "-"),
         ("final slip", m["final_slip"], "-"),
         ("settling time", m["settling_time"], "s"),
     ]

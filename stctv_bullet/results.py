@@ -81,6 +81,7 @@ METRIC_UNITS: dict[str, str] = {
     "final_speed": "m/s",
     "distance": "m",
     "max_slip": "-",
+    "controlled_max_slip": "-",
     "final_slip": "-",
     "slip_target": "-",
     "settling_time": "s",
@@ -373,6 +374,10 @@ def summarize(
     mask = np.ones(len(t), dtype=bool) if controlled is None else controlled
     summary["settling_time"] = settling_time(t[mask], slip[mask], slip_target) if mask.any() else None
     summary["final_slip"] = float(slip[mask][-1]) if mask.any() else None
+    # The deepest slip while the controller held it: what an anti-lock run is judged by, as
+    # max_slip takes in the driver's locked brake at the end.
+    held = slip[mask]
+    summary["controlled_max_slip"] = float(held[np.argmax(np.abs(held))]) if mask.any() else None
     if braking:
         stop_time, stop_distance = stopping_point(t, va, dist)
         summary["stop_time"] = stop_time

@@ -80,3 +80,17 @@ def test_a_failed_atomic_write_names_its_target_not_the_temporary_file(tmp_path)
         atomic_write_text(target, "t\n0\n")
     assert err.value.filename == str(target)
     assert not target.parent.exists()
+
+
+def test_the_controlled_max_slip_leaves_out_the_drivers_rows() -> None:
+    """An anti-lock stop: the controller holds the slip near -0.2 (deepest -0.22), then hands
+    the brake back and the track locks (-1): max_slip is -1, controlled_max_slip -0.22."""
+    from stctv_bullet.results import summarize
+
+    t = np.arange(6) * 0.1
+    slip = np.array([0.0, -0.22, -0.19, -0.21, -1.0, -1.0])
+    columns = {"t": t, "va": np.linspace(5.0, 0.0, 6), "slip": slip, "distance": t}
+    controlled = np.array([True, True, True, True, False, False])
+    summary = summarize(columns, -0.2, False, controlled)
+    assert summary["max_slip"] == -1.0 and summary["controlled_max_slip"] == -0.22
+    assert summarize(columns, -0.2, False, np.zeros(6, bool))["controlled_max_slip"] is None
