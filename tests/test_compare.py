@@ -307,3 +307,26 @@ def test_the_shear_history_changes_the_start_not_the_load_transfer(name: str) ->
         slip, settling = history["metrics"]["max_slip"], history["metrics"]["settling_time"]
         assert slip["bullet"] > 0.99 and slip["analytic"] < 0.5
         assert settling["bullet"] > 2.0 * settling["analytic"]
+
+
+@pytest.mark.bullet
+def test_the_multibody_start_jumps_past_the_peak_and_is_pulled_back() -> None:
+    """The paper's figure: the slip jumps far past the traction peak at the start, then the
+    controller pulls it back to its target. On the multibody the shear builds up over the
+    relaxation length, so the tracks spin up first (measured with realistic sensors: 0.96
+    within 7 ms, back at 0.2 after 0.32 s, settled at 0.83 s); on the paper's model the
+    controller holds it from the first millisecond (0.35)."""
+    from stctv_bullet.terrain import peak_slip
+
+    result = bullet_run("accel_frozen_snow", False)
+    cols = result.trajectory.as_dict()
+    slip, t = cols["slip"], cols["t"]
+    peak = int(np.argmax(slip))
+    v = result.scenario.vehicle
+    assert slip[peak] > 2.5 * peak_slip(v, result.scenario.terrain)  # far into the unstable side
+    assert t[peak] < 0.02
+    back = t[(t > t[peak]) & (slip <= result.slip_target)][0]
+    assert back < 0.5
+    settling = result.summary()["settling_time"]
+    assert settling is not None and back < settling < 1.2
+    assert analytic_run("accel_frozen_snow", False).trajectory.column("slip").max() < 0.5
