@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -300,8 +300,9 @@ class StateEstimator:
         # (a pitching hull's gravity component is in an ideal accelerometer's reading too).
         self._ideal = sensors.ideal
         self._filter = GroundSpeedFilter(sensors.speed_filter_time, period, initial_speed)
-        #: The last tick's ground speed (m/s) and acceleration less offset (m/s^2).
-        self._last: tuple[float, float] | None = None
+        #: The last tick's estimate, and its accelerometer reading less offset (m/s^2).
+        self._last: Estimate | None = None
+        self._last_accel_reading = 0.0
 
     @property
     def terrain(self) -> TerrainModel:
@@ -314,24 +315,29 @@ class StateEstimator:
         va = f.update(meas.ground_speed, meas.accel)
         if self._ideal:
             va = meas.ground_speed
-        self._last = (va, meas.accel - f.offset)
-        return estimate_state(va, meas.omega_left, meas.omega_right, self._last[1],
-                              self._radius, self._mass, self._terrain, self._use_model)
+        self._last = estimate_state(va, meas.omega_left, meas.omega_right,
+                                    meas.accel - f.offset, self._radius, self._mass,
+                                    self._terrain, self._use_model)
+        self._last_accel_reading = meas.accel - f.offset
+        return self._last
 
     def side_estimates(self, meas: Measurements) -> tuple[Estimate, Estimate]:
         """Each track's own estimate (left, right) at the tick :meth:`update` last took.
 
-        The track speed and slip are that side's encoder's; the ground speed and acceleration
-        are the shared ones. H is what both tracks would pull at that side's slip: the
-        accelerometer's total, or the terrain model at the side's slip, so that the law's
-        ``b2 H`` stays each sprocket's share of it. Encoder speeds enter as ``(w + w) r / 2``,
-        the mean of two equal readings: bit for bit ``w r``, so with equal encoders both sides
-        give exactly :meth:`update`'s estimate.
+        The track speed and slip are that side's encoder's; the ground speed and the vehicle's
+        acceleration x1dot are :meth:`update`'s, shared. H is what both tracks would pull at
+        that side's slip, so that the law's ``b2 H`` stays each sprocket's share of it: the
+        accelerometer's total (shared), or with the ``"model"`` estimator the terrain law at
+        the side's slip. Encoder speeds enter as ``(w + w) r / 2``, the mean of two equal
+        readings: bit for bit ``w r``, so with equal encoders both sides give exactly
+        :meth:`update`'s estimate.
         """
-        if self._last is None:
+        common = self._last
+        if common is None:
             raise RuntimeError("side_estimates() needs an update() first")
-        va, accel = self._last
-        return tuple(  # type: ignore[return-value]
-            estimate_state(va, omega, omega, accel, self._radius, self._mass, self._terrain,
-                           self._use_model)
-            for omega in (meas.omega_left, meas.omega_right))
+        sides = (estimate_state(common.va, omega, omega, self._last_accel_reading,
+                                self._radius, self._mass, self._terrain, self._use_model)
+                 for omega in (meas.omega_left, meas.omega_right))
+        left, right = (side if side.accel == common.accel else replace(side, accel=common.accel)
+                       for side in sides)
+        return left, right

@@ -200,8 +200,9 @@ class ControllerParams:
     #: as in anti-lock systems, which cannot tell a locked track from a stopped vehicle.
     brake_release_speed: float = 0.5
     #: True gives each sprocket its own sliding surface, from its own encoder (the paper's
-    #: law per track, with the shared ground speed, acceleration and H): a track that slips
-    #: more than the other gets less torque. False (the paper): one torque for both, from
+    #: law per track, with the shared ground speed and acceleration; H the accelerometer's
+    #: total, or the "model" estimate at the side's slip): a track that slips more than the
+    #: other gets less torque. False (the paper): one torque for both, from
     #: their mean speed. Only a plant whose tracks can differ (bullet) tells the two apart.
     per_side: bool = False
 

@@ -223,6 +223,48 @@ def test_per_side_law_gives_each_track_its_own_surface_and_command() -> None:
     assert out.s == pytest.approx(0.5 * (s_left + s_right), rel=1e-12)
 
 
+def test_per_side_braking_gives_the_track_nearer_to_locking_less_brake() -> None:
+    """Eq. 5 per track: S = vt - (1 + i_d) va on each encoder, and inside the layer the
+    commands differ by c_s kbar (S_left - S_right) / Phi with c_s = Jw / r: the track that
+    slips more (nearer to locking, the lower speed) gets the smaller brake torque."""
+    from stctv_bullet.sensors import Measurements
+
+    lam = 8.0
+    scenario = unlimited("brake_frozen_snow", 10.0, 8.0, per_side=True, lam=lam, phi0=0.5)
+    v = scenario.vehicle
+    i_d = scenario.controller.slip_target  # -0.2
+    ctrl = StctvController(scenario)
+    va, omega_left, omega_right = 10.0, 7.9 / v.r, 8.1 / v.r  # left nearer to locking
+    out = ctrl.update(Measurements(t=0.0, omega_left=omega_left, omega_right=omega_right,
+                                   ground_speed=va, accel=-3.0))
+    s_left, s_right = (omega * v.r - (1.0 + i_d) * va for omega in (omega_left, omega_right))
+    assert out.side_surfaces == pytest.approx((s_left, s_right), rel=1e-12)
+    assert abs(s_left) < 0.5 and abs(s_right) < 0.5
+    left, right = out.side_commands
+    assert left - right == pytest.approx(-(v.jw / v.r) * lam * (s_left - s_right), rel=1e-9)
+    assert right < left < 0.0  # both brake; the left, nearer to locking, less
+
+
+def test_per_side_with_the_model_estimate_shares_the_acceleration_not_h() -> None:
+    """With ``estimator = "model"`` each side's H is the terrain law at its own slip; the
+    vehicle's acceleration x1dot stays the common estimate's."""
+    from stctv_bullet.sensors import Measurements
+
+    scenario = unlimited("accel_frozen_snow", 10.0, 12.5, per_side=True, estimator="model")
+    ctrl = StctvController(scenario)
+    v = scenario.vehicle
+    meas = Measurements(t=0.0, omega_left=12.6 / v.r, omega_right=12.0 / v.r,
+                        ground_speed=10.0, accel=2.0)
+    common = ctrl.estimator.update(meas)
+    sides = ctrl.estimator.side_estimates(meas)
+    terrain = ctrl.estimator.terrain
+    for side, omega in zip(sides, (meas.omega_left, meas.omega_right)):
+        assert side.vt == omega * v.r and side.va == common.va
+        assert side.accel == common.accel
+        assert side.traction == terrain.traction(side.slip)
+    assert sides[0].traction != sides[1].traction
+
+
 @pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
 def test_per_side_on_the_one_track_analytic_plant_is_the_common_command_bit_for_bit(
         name: str) -> None:
