@@ -234,6 +234,8 @@ _ENCODER_COUNTS = _Rule(lambda v: 1 <= v <= ENCODER_COUNTS_MAX,
 #: and resistance laws are those of ground vehicles). A track speed of 9e307 m/s made the
 #: sprocket's speed overflow to infinity on the first row.
 MAX_INITIAL_SPEED = 100.0  # also the largest radar noise (m/s): beyond, it measures nothing
+MAX_DRAG_COEFFICIENT = 10.0  # (-): a flat plate's is 1.2, the M113's 0.9 (params)
+MAX_FRONTAL_AREA = 100.0  # (m^2): the M113's is 5.6 (params)
 _INITIAL_SPEED = _Rule(lambda v: 0 <= v <= MAX_INITIAL_SPEED,
                        f">= 0 and <= {MAX_INITIAL_SPEED:g} m/s")
 
@@ -259,8 +261,12 @@ _RULES: dict[str, _Rule] = {
     "vehicle.track_length": _POSITIVE,
     "vehicle.track_width": _POSITIVE,
     "vehicle.tw0": _NON_NEGATIVE,
-    "vehicle.cd": _NON_NEGATIVE,
-    "vehicle.frontal_area": _NON_NEGATIVE,
+    # A bluff body's drag coefficient is 1-2 and a vehicle's front a few m^2: beyond these the
+    # drag is so stiff that the run diverges at its first step (cd = 1e300).
+    "vehicle.cd": _Rule(lambda v: 0 <= v <= MAX_DRAG_COEFFICIENT,
+                        f">= 0 and <= {MAX_DRAG_COEFFICIENT:g}"),
+    "vehicle.frontal_area": _Rule(lambda v: 0 <= v <= MAX_FRONTAL_AREA,
+                                  f">= 0 and <= {MAX_FRONTAL_AREA:g} m^2"),
     "vehicle.road_wheels_per_side": _Rule(lambda v: 1 <= v <= MAX_ROAD_WHEELS,
                                           f">= 1 and <= {MAX_ROAD_WHEELS}"),
     "vehicle.road_wheel_radius": _POSITIVE,
@@ -848,13 +854,9 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
 
 def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: str) -> None:
     """The constants both plants multiply by must be finite numbers: each key may be within
-    its range while their product overflows (cd = 1e308 gives an infinite drag coefficient,
-    and inf * 0 a resistance of NaN at rest, which would end the run as if it diverged)."""
-    from stctv_bullet.terrain import (
-        _drag_coefficient,
-        _traction_terms,
-        compaction_resistance,
-    )
+    its range while their product overflows (c = 1e308 gives an infinite traction, and
+    inf * 0 a NaN at rest, which would end the run as if it diverged)."""
+    from stctv_bullet.terrain import _traction_terms, compaction_resistance
 
     def finite(compute: Callable[[], Any]) -> bool:
         try:
@@ -865,8 +867,13 @@ def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: s
     weight = vehicle.weight
     checks = (
         ("vehicle", "mass", "the weight M g", (), lambda: (weight,)),
-        ("vehicle", "cd", "cd x frontal_area (the drag coefficient 0.5 rho Cd A)",
-         ("vehicle.frontal_area",), lambda: (_drag_coefficient(vehicle),)),
+        ("vehicle", "track_width", "the contact area 2 b L", ("vehicle.track_length",),
+         lambda: (2.0 * vehicle.track_width * vehicle.track_length,)),
+        ("terrain", "c", "the cohesion's share of the traction A c",
+         ("vehicle.track_width", "vehicle.track_length"),
+         lambda: (2.0 * vehicle.track_width * vehicle.track_length * terrain.c,)),
+        ("terrain", "phi_deg", "the friction's share of the traction W tan(phi)",
+         ("vehicle.mass",), lambda: (weight * terrain.tan_phi,)),
         ("terrain", "c", "the traction's peak Kr (A c + W tan phi)",
          ("terrain.phi_deg", "terrain.kr", "vehicle.track_width", "vehicle.track_length",
           "vehicle.mass"),

@@ -901,9 +901,17 @@ def compaction_resistance(weight: Number, vehicle: VehicleParams, terrain: Terra
     b = vehicle.track_width
     pressure = weight / (2.0 * b * vehicle.track_length)
     modulus = terrain.kc / b + terrain.kphi
-    bekker = per_element(pow, pressure / modulus, 1.0 / terrain.n)
-    sinkage = _ops(bekker, terrain.depth).minimum(bekker, terrain.depth)
+    sinkage = per_element(_capped_sinkage, pressure / modulus, 1.0 / terrain.n, terrain.depth)
     return 2.0 * b * modulus * per_element(pow, sinkage, terrain.n + 1.0) / (terrain.n + 1.0)
+
+
+def _capped_sinkage(ratio: float, exponent: float, depth: float) -> float:
+    """``min(ratio^exponent, depth)`` (m): Bekker's sinkage ``(p/k)^(1/n)`` capped at the
+    snow's depth, which a small n would otherwise overflow on the way (n = 0.01)."""
+    try:
+        return min(pow(ratio, exponent), depth)
+    except OverflowError:
+        return depth
 
 
 def internal_resistance(va: Number, mass: Number) -> Number:

@@ -163,16 +163,17 @@ def test_a_vehicle_the_multibody_cannot_be_is_refused_before_a_server_starts(
     bad = dataclasses.replace(SCENARIO, vehicle=dataclasses.replace(SCENARIO.vehicle,
                                                                     **{field: value}))
     problems = VehicleLayout(bad.vehicle).problems()
-    assert [found for found, _ in problems] == [key]
+    assert [found for found, _, _ in problems] == [key]
     with pytest.raises(ScenarioError, match=rf"\[vehicle\] {key}: .*cannot build") as err:
         BulletPlant(bad)
     assert err.value.key == f"vehicle.{key}"
 
 
-@pytest.mark.parametrize("wheels", [3, 4])
+@pytest.mark.parametrize("wheels", [1, 3, 4])
 def test_axle_loads_count_no_wheel_twice(wheels: int) -> None:
     """Front and rear are two pairs each, or the halves of fewer than four a side: with four
-    they are all the load, with three the middle pair is in neither."""
+    they are all the load, with three the middle pair is in neither, and a side's single
+    wheel is both."""
     scenario = dataclasses.replace(SCENARIO, vehicle=dataclasses.replace(
         SCENARIO.vehicle, road_wheels_per_side=wheels))
     plant = make_plant(scenario)
@@ -199,7 +200,7 @@ def test_the_multibody_limits_are_where_the_belts_share_reaches_zero() -> None:
     for field, limit in limits.items():
         above = VehicleLayout(dataclasses.replace(v, **{field: limit * (1.0 + 1e-9)}))
         below = VehicleLayout(dataclasses.replace(v, **{field: limit * (1.0 - 1e-9)}))
-        assert above.problems() == [] and [key for key, _ in below.problems()] == [field]
+        assert above.problems() == [] and [key for key, _, _ in below.problems()] == [field]
 
 
 # ---- driving and braking ---------------------------------------------------------------------

@@ -463,3 +463,15 @@ def test_the_snow_unloads_elastically_and_yields_back_on_the_law() -> None:
     assert abs(shear(zero)) < 1e-12
     assert shear(zero - 0.05) == pytest.approx(law([-0.05])[0], rel=1e-12)
     assert origin[0] == pytest.approx(zero, rel=1e-12)
+
+
+def test_a_small_bekker_exponent_sinks_to_the_depth_without_overflow() -> None:
+    """n = 0.01 makes (p/k)^(1/n) overflow a float; the sinkage is capped at the snow's depth
+    first, so Rc is the capped closed form 2 b k h^(n+1) / (n+1)."""
+    snow = dataclasses.replace(SNOW, n=0.01, kc=1.0, kphi=1.0)
+    b = VEHICLE.track_width
+    k = snow.kc / b + snow.kphi
+    expected = 2.0 * b * k * snow.depth ** (snow.n + 1.0) / (snow.n + 1.0)
+    assert compaction_resistance(W, VEHICLE, snow) == pytest.approx(expected, rel=1e-12)
+    batch = compaction_resistance(np.array([W, W]), VEHICLE, snow)
+    np.testing.assert_array_equal(batch, [compaction_resistance(W, VEHICLE, snow)] * 2)

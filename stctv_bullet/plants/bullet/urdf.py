@@ -211,9 +211,10 @@ class VehicleLayout:
             raise ValueError(f"running gear alone exceeds jw = {v.jw} kg m^2")
         return share
 
-    def problems(self) -> list[tuple[str, str]]:
+    def problems(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """What keeps this vehicle from being built as a multibody: (``[vehicle]`` key, what
-        is wrong) pairs, none for a vehicle the engine can build.
+        is wrong, the other ``[vehicle]`` keys it depends on), none for a vehicle the engine
+        can build.
 
         The multibody's bodies must add up to ``mass`` and ``jw`` with a belt of positive
         mass and spin inertia, and its hull must have a height: otherwise the URDF would hold
@@ -226,17 +227,22 @@ class VehicleLayout:
         if v.mass < heavy:
             problem = (f"{v.mass:g} kg is less than the multibody's hull and running gear "
                        f"weigh ({heavy:.6g} kg, without track belts)")
-            found.append(("mass", problem))
+            found.append(("mass", problem, ("hull_mass", "sprocket_mass", "idler_mass",
+                                            "road_wheel_mass", "arm_mass",
+                                            "road_wheels_per_side")))
         gear = (self.referred_inertia_without_sprocket_link() + v.sprocket_spin_inertia
                 + v.sprocket_axle_inertia)
         if v.jw < gear:
             problem = (f"{v.jw:g} kg m^2 is less than the multibody's running gear alone gives "
                        f"its sprocket ({gear:.6g} kg m^2, without the belt)")
-            found.append(("jw", problem))
+            found.append(("jw", problem, ("sprocket_spin_inertia", "sprocket_axle_inertia",
+                                          "road_wheel_spin_inertia", "idler_spin_inertia",
+                                          "r", "road_wheel_radius", "idler_radius",
+                                          "road_wheels_per_side")))
         if self.hull_box_height <= 0.0:
             problem = (f"{v.ground_clearance:g} m is not below the hull's roof "
                        f"(hull_roof_height {v.hull_roof_height:g} m)")
-            found.append(("ground_clearance", problem))
+            found.append(("ground_clearance", problem, ("hull_roof_height",)))
         return found
 
     def arm_centre_of_mass(self, station: WheelStation) -> Vector:
@@ -489,11 +495,11 @@ def check_buildable(scenario: Scenario) -> None:
     file and ``[vehicle]`` key; the analytic engine, which has no running gear, can run it."""
     problems = VehicleLayout(scenario.vehicle).problems()
     if problems:
-        key, problem = problems[0]
+        key, problem, related = problems[0]
         raise ScenarioError(scenario.source or "<scenario>",
                             f"{problem}: the bullet engine cannot build this vehicle (the "
                             "analytic engine can run it)",
-                            "vehicle", key)
+                            "vehicle", key, related)
 
 
 if __name__ == "__main__":  # pragma: no cover - a maintenance command
