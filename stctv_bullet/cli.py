@@ -244,13 +244,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     _caution([scenario], [args.engine])
     result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
     try:
-        for path in write_run(result, out):
-            print(f"wrote {path}")
+        write_run(result, out, on_written=_say_written)
     except OSError:
         _print_summary(result)  # the numbers at least, when the files could not be written
         raise
     _print_summary(result)
     return _exit_status(result)
+
+
+def _say_written(path: Path) -> None:
+    print(f"wrote {path}", flush=True)
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -268,16 +271,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     except OutputError as err:
         raise CliError(str(err)) from None
     _caution([scenario], ENGINES)
+    # The folder never mixes two comparisons: one that stops early (a run diverged) must not
+    # leave the last comparison's other run and figures beside its own.
+    for name in files:
+        (out / name).unlink(missing_ok=True)
     results = {}
     for engine in ENGINES:
         results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
-        for path in write_run(results[engine], out / engine):
-            print(f"wrote {path}")
+        write_run(results[engine], out / engine, on_written=_say_written)
         if results[engine].status in ("diverged", "interrupted"):
             return _exit_status(results[engine])
     document = comparison_document(results)
-    for path in compare_runs(results, out, document):
-        print(f"wrote {path}")
+    compare_runs(results, out, document, on_written=_say_written)
     for line in comparison_lines(document):
         print(line)
     return max(_exit_status(r) for r in results.values())

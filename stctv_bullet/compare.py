@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -204,7 +205,8 @@ def _reference(results: Mapping[str, RunResult]) -> RunResult:
 
 
 def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
-                 document: dict[str, Any] | None = None) -> list[Path]:
+                 document: dict[str, Any] | None = None,
+                 on_written: Callable[[Path], None] | None = None) -> list[Path]:
     """Write ``comparison.json`` and ``comparison.png`` for runs of one scenario.
 
     Parameters
@@ -215,6 +217,8 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
         Folder to write into (it exists).
     document : dict, optional
         :func:`comparison_document` of ``results``, if already made.
+    on_written : callable, optional
+        Called with each file once it is written.
     """
     out_dir = Path(out_dir)
     engines = list(results)
@@ -224,10 +228,14 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
         document = comparison_document(results)
     json_path, png_path = (out_dir / name for name in COMPARISON_FILES)
     atomic_write_text(json_path, json_text(document))
+    if on_written is not None:
+        on_written(json_path)
     from .plots import plot_comparison  # matplotlib: imported by the commands that draw
 
     plot_comparison({e: r.trajectory.as_dict() for e, r in results.items()}, png_path,
                     f"{scenario.name}: {' vs '.join(engines)}", reference.slip_target)
+    if on_written is not None:
+        on_written(png_path)
     return [json_path, png_path]
 
 

@@ -7,7 +7,7 @@ The loop does not know which plant it drives; :func:`run_closed_loop` takes any 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -59,6 +59,8 @@ class RunResult:
     #: Whether the rows' traction and resistance are means over the period that led to each
     #: row (the plant's ``forces_are_period_means``) rather than values at the row.
     forces_are_period_means: bool = False
+    #: What the plant's own columns mean (its ``extra_descriptions``).
+    column_descriptions: dict[str, str] = field(default_factory=dict)
 
     @property
     def controlled(self) -> np.ndarray:
@@ -128,7 +130,8 @@ def run_closed_loop(
     extra_names = list(plant.extra_units)
     trajectory = Trajectory(units, capacity=ticks + 1)
     result = RunResult(scenario, engine, trajectory, controller.slip_target,
-                       forces_are_period_means=plant.forces_are_period_means)
+                       forces_are_period_means=plant.forces_are_period_means,
+                       column_descriptions=dict(getattr(plant, "extra_descriptions", {})))
     radius = scenario.vehicle.r
     braking = scenario.braking
 

@@ -183,29 +183,40 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "settling_band": settling_band(result.slip_target),
         "rows": len(result.trajectory),
         "columns": {
-            name: {"unit": unit, "description": COLUMN_DESCRIPTIONS.get(name, "engine quantity")}
+            name: {"unit": unit,
+                   "description": COLUMN_DESCRIPTIONS.get(
+                       name, result.column_descriptions.get(name, "engine quantity"))}
             for name, unit in units.items()
         },
     }
 
 
-def write_run(result: RunResult, out_dir: str | Path, plot: bool = True) -> list[Path]:
+def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
+              on_written: Callable[[Path], None] | None = None) -> list[Path]:
     """Write ``trajectory.csv``, ``summary.json`` and ``plot.png`` of a run into a folder.
 
     Each file is written whole or not at all, and the folder never mixes two runs: a previous
     run's files are removed first, so a write stopped half-way (a signal while plotting, a
-    full disk) leaves this run's files so far and none of the last one's.
+    full disk) leaves this run's files so far and none of the last one's. ``on_written`` is
+    called with each file once it is written, so that a command can say what exists before a
+    later write fails.
     """
     out_dir = Path(out_dir)
     scenario = result.scenario
-    written = []
+    written: list[Path] = []
+
+    def done(path: Path) -> None:
+        written.append(path)
+        if on_written is not None:
+            on_written(path)
+
     csv_path, summary_path, plot_path = paths = [out_dir / name for name in RUN_FILES]
     for path in paths:
         path.unlink(missing_ok=True)
     atomic_write_text(csv_path, result.trajectory.csv_text())
-    written.append(csv_path)
+    done(csv_path)
     atomic_write_text(summary_path, json_text(summary_document(result)))
-    written.append(summary_path)
+    done(summary_path)
     if plot and len(result.trajectory):
         # matplotlib takes ~0.8 s to import here: only the commands that draw pay for it.
         from .plots import plot_run
@@ -215,5 +226,5 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True) -> list
         plot_run(result.trajectory.as_dict(), plot_path,
                  f"{scenario.name} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak)
-        written.append(plot_path)
+        done(plot_path)
     return written

@@ -184,13 +184,16 @@ def test_axle_loads_count_no_wheel_twice(wheels: int) -> None:
         plant.close()
     front, rear = state.extra["load_front"], state.extra["load_rear"]
     left, right = loads[:wheels], loads[wheels:]
-    pairs = min(2, wheels // 2)
+    pairs = max(1, min(2, wheels // 2))
     assert front == pytest.approx(sum(left[:pairs]) + sum(right[:pairs]), rel=1e-12)
     assert rear == pytest.approx(sum(left[-pairs:]) + sum(right[-pairs:]), rel=1e-12)
+    total = state.extra["load_total"]
     if wheels == 4:
-        assert front + rear == pytest.approx(state.extra["load_total"], rel=1e-12)
+        assert front + rear == pytest.approx(total, rel=1e-12)
+    elif wheels == 3:
+        assert front + rear < 0.9 * total
     else:
-        assert front + rear < 0.9 * state.extra["load_total"]
+        assert front == rear == pytest.approx(total, rel=1e-12) and total > 0.0
 
 
 def test_the_multibody_limits_are_where_the_belts_share_reaches_zero() -> None:

@@ -846,24 +846,58 @@ def test_a_vehicle_the_multibody_cannot_be_is_refused_before_anything_runs(
     assert not out.exists()
 
 
+@pytest.mark.parametrize("setting, key", [
+    ("vehicle.hull_mass=12000", "mass"),
+    ("vehicle.sprocket_spin_inertia=100", "jw"),
+    ("vehicle.hull_roof_height=0.3", "ground_clearance"),
+])
+def test_the_refusal_names_the_set_that_made_the_vehicle_unbuildable(
+        setting: str, key: str, tmp_path: Path, capsys) -> None:
+    """The key the problem is about keeps its file's value; the --set of another key made it."""
+    assert main(["run", "--engine", "bullet", "--out", str(tmp_path / "r"),
+                 "--set", setting]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"[vehicle] {key}: " in err and err.endswith(f"(from --set {setting!r})")
+
+
 def test_a_results_file_that_cannot_be_written_after_the_run_is_one_line(
         tmp_path: Path, capsys, monkeypatch) -> None:
-    """The folder was proved writable before the run; a disk that fills up during it ends
-    the command with one line naming the file, exit 1, and the run's numbers printed."""
-    from stctv_bullet import runner
+    """The folder was proved writable before the run; a disk that fills up while the plot is
+    written ends the command with one line naming that file, exit 1, the files written before
+    it listed and the run's numbers printed."""
+    from stctv_bullet import plots
 
-    def full_disk(result, out_dir, plot=True):
-        raise OSError(28, "No space left on device", str(Path(out_dir) / "trajectory.csv"))
+    def full_disk(columns, path, *args, **kwargs):
+        raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(runner, "write_run", full_disk)
-    assert main(["run", "--engine", "analytic", "--out", str(tmp_path / "r"),
+    monkeypatch.setattr(plots, "plot_run", full_disk)
+    out = tmp_path / "r"
+    assert main(["run", "--engine", "analytic", "--out", str(out),
                  "--set", "scenario.duration=0.05"]) == 1
     captured = capsys.readouterr()
     err = captured.err.strip().splitlines()
-    expected = (f"error: {tmp_path / 'r' / 'trajectory.csv'}: cannot write it (No space left "
-                "on device); what was written before is listed above")
+    expected = (f"error: {out / 'plot.png'}: cannot write it (No space left on device); what "
+                "was written before is listed above")
     assert err == [expected]
+    written = [line for line in captured.out.splitlines() if line.startswith("wrote ")]
+    assert written == [f"wrote {out / 'trajectory.csv'}", f"wrote {out / 'summary.json'}"]
+    assert sorted(path.name for path in out.iterdir()) == ["summary.json", "trajectory.csv"]
     assert "final speed" in captured.out
+
+
+def test_a_comparison_that_stops_early_leaves_nothing_of_the_last_one(tmp_path: Path) -> None:
+    """A bullet run that diverges ends compare after its own files: the last comparison's
+    analytic run and figures must not stay beside them."""
+    out = tmp_path / "cmp"
+    assert main(["compare", "--out", str(out), "--set", "scenario.duration=0.02"]) == 0
+    assert (out / "comparison.json").is_file() and (out / "analytic" / "plot.png").is_file()
+    first = {path: path.stat().st_mtime_ns for path in out.rglob("*") if path.is_file()}
+    assert main(["compare", "--out", str(out), "--set", "scenario.duration=0.02",
+                 "--set", "bullet.gear_error_max=1e-15"]) == 3
+    left = [path for path in out.rglob("*") if path.is_file()]
+    assert left and not any(path.name.startswith("comparison.") for path in left)
+    # every file that is left was written by the second comparison
+    assert all(path.stat().st_mtime_ns != first.get(path) for path in left)
 
 
 def test_a_slope_too_stiff_to_integrate_names_the_terrain_set_that_made_it(

@@ -204,6 +204,11 @@ def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, cap
     for engine in ("bullet", "analytic"):
         for name in ("trajectory.csv", "summary.json", "plot.png"):
             assert (out / engine / name).stat().st_size > 0
+        # Every column has a plain unit and says what it is, the engine's own ones too.
+        columns = json.loads((out / engine / "summary.json").read_text())["columns"]
+        for name, column in columns.items():
+            assert column["unit"] in {"s", "m", "m/s", "m/s^2", "rad", "rad/s", "N", "N m", "-"}, name
+            assert column["description"] != "engine quantity", name
     doc = json.loads((out / "comparison.json").read_text())
     m = doc["comparisons"]["bullet_vs_analytic"]
     for key in ("va_rms_diff", "va_max_diff", "vt_rms_diff", "slip_rms_diff",

@@ -16,7 +16,7 @@ that work on floats for one run and on numpy arrays for a batch of runs
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -268,6 +268,7 @@ class AnalyticPlant:
     """
 
     extra_units: dict[str, str] = {}
+    extra_descriptions: ClassVar[dict[str, str]] = {}
     #: The forces of a state are those at the state (eq. 2-3 evaluated there).
     forces_are_period_means = False
 

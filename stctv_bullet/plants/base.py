@@ -77,6 +77,9 @@ class Plant(Protocol):
 
     #: Names and units of the engine-specific columns in :attr:`PlantState.extra`.
     extra_units: dict[str, str]
+    #: What each of those columns means, for ``summary.json`` (optional: a plant without it
+    #: gets "engine quantity").
+    extra_descriptions: dict[str, str]
     #: How a state's ``traction`` and ``resistance`` are sampled: the means over the control
     #: period that led to it (True: a row's force times the period is the period's impulse)
     #: or the values at the state itself (False). Integrals over a run depend on it.

@@ -34,6 +34,7 @@ import math
 import shutil
 import tempfile
 from pathlib import Path
+from typing import ClassVar
 
 import pybullet_data
 
@@ -85,22 +86,38 @@ class BulletPlant:
     """
 
     extra_units: dict[str, str] = {
-        "va_sensor_mount": "m/s (true speed along the heading at the ground-speed sensor)",
+        "va_sensor_mount": "m/s",
         "vt_left": "m/s",
         "vt_right": "m/s",
-        "slip_state_left": "- (the shear's slip state; with track_shear = \"history\" the slip "
-                           "of the same mean shear displacement, 2 mean(j) / L)",
-        "slip_state_right": "- (as slip_state_left)",
-        "pitch": "rad (nose up > 0)",
-        "roll": "rad (left side up > 0)",
-        "yaw": "rad (counter-clockwise from +x)",
-        "load_front": "N (front two road-wheel pairs; the front half of fewer than four a side)",
-        "load_rear": "N (rear two road-wheel pairs; the rear half of fewer than four a side)",
-        "load_total": "N (all road wheels)",
-        "traction_uniform": "N (the traction the same shear slips give with the wheels' total "
-                            "load spread evenly, the paper's pressure; = traction in the "
-                            "uniform mode)",
-        "gear_error_max": "rad (at the sprocket, worst over the period)",
+        "slip_state_left": "-",
+        "slip_state_right": "-",
+        "pitch": "rad",
+        "roll": "rad",
+        "yaw": "rad",
+        "load_front": "N",
+        "load_rear": "N",
+        "load_total": "N",
+        "traction_uniform": "N",
+        "gear_error_max": "rad",
+    }
+    extra_descriptions: ClassVar[dict[str, str]] = {
+        "va_sensor_mount": "true speed along the heading at the ground-speed sensor's mount",
+        "vt_left": "true speed of the left track, r omega",
+        "vt_right": "true speed of the right track, r omega",
+        "slip_state_left": "the left track's shear slip state; with track_shear = \"history\" "
+                           "the slip of the same mean shear displacement, 2 mean(j) / L",
+        "slip_state_right": "the right track's, as slip_state_left",
+        "pitch": "hull pitch, nose up > 0",
+        "roll": "hull roll, left side up > 0",
+        "yaw": "hull heading, counter-clockwise from +x",
+        "load_front": "normal load of the front two road-wheel pairs (with fewer than four a "
+                      "side the front half; with one, that wheel)",
+        "load_rear": "normal load of the rear two road-wheel pairs, as load_front",
+        "load_total": "normal load of all road wheels",
+        "traction_uniform": "the traction the same shear slips give with the wheels' total load "
+                            "spread evenly, the paper's pressure (= traction in the uniform "
+                            "mode)",
+        "gear_error_max": "worst gear-constraint angle error at the sprocket over the period",
     }
     #: Each physics step holds its forces; a state reports their mean over the control period.
     forces_are_period_means = True
@@ -138,8 +155,9 @@ class BulletPlant:
         if [st.index for st in stations] != list(range(n)) * len(SIDES):
             raise AssertionError("road-wheel stations are not ordered front to back")
         # Two pairs each, or the front and rear halves of fewer than four wheels a side (the
-        # middle one of an odd count in neither), so that no wheel is counted twice.
-        pairs = min(2, n // 2)
+        # middle one of an odd count in neither), so that no wheel is counted twice; the one
+        # wheel of a single-wheel side is both.
+        pairs = max(1, min(2, n // 2))
         self._front_slots = [i for i, st in enumerate(stations) if st.index < pairs]
         self._rear_slots = [i for i, st in enumerate(stations) if st.index >= n - pairs]
         self._k_bar = v.torsion_stiffness
