@@ -97,13 +97,16 @@ METRIC_UNITS: dict[str, str] = {
 SETTLING_BAND = 0.02
 #: The band's share of the target (-), below a target of 0.2.
 SETTLING_FRACTION = 0.1
-#: The narrowest band (-), for targets near 0 slip.
-SETTLING_BAND_MIN = 0.001
+#: The narrowest band (-): what the realistic sensors let the loop hold. On stiff snow
+#: (target 0.018) their slip ripples by 0.0015 (median) and 0.0046 (95 %) about the target,
+#: so a tenth of it (0.0018) would time the last ripple, not the settling.
+SETTLING_BAND_MIN = 0.005
 
 
 def settling_band(slip_target: Any) -> Any:
     """Band around ``slip_target`` (-) that counts as settled: a tenth of the target, within
-    [SETTLING_BAND_MIN, SETTLING_BAND]; a float for a float, an array for an array."""
+    [SETTLING_BAND_MIN, SETTLING_BAND] (0.005 on stiff snow's 0.018, 0.02 on frozen snow's
+    0.2); a float for a float, an array for an array."""
     band = np.clip(SETTLING_FRACTION * np.abs(slip_target), SETTLING_BAND_MIN, SETTLING_BAND)
     return band if isinstance(slip_target, np.ndarray) else float(band)
 
