@@ -20,8 +20,8 @@ same order on floats and on arrays; every transcendental function of a *paramete
 scalar function (:func:`stctv_bullet.terrain.per_element`), and those of the *state* (``tanh``,
 ``expm1``) are numpy's on both paths (the math module's may differ from numpy's vectorised
 kernels in the last bit, and in a chattering closed loop such a difference grows to the
-percent). ``tests/test_batch.py`` checks the summaries to 1e-12 relative and whole
-trajectories, on mixed runs.
+percent). ``tests/test_batch.py`` checks the summaries and whole trajectories for equality,
+on mixed runs.
 
 Runs stop one by one: a braking run ends on the tick its vehicle comes to rest
 (``va <= results.STOP_SPEED``), and one whose state goes non-finite ends "diverged", as alone;
@@ -119,7 +119,8 @@ ENGINE = "analytic"
 METRIC_UNITS: dict[str, str] = {"status": "", **RUN_METRIC_UNITS, "reason": ""}
 
 #: The trajectory columns the batch produces: those of ``loop.run_closed_loop`` on the analytic
-#: plant, which adds none.
+#: plant, which adds none (nor does the batch give ``[controller] per_side``'s four: on one
+#: track they repeat ``torque`` and ``s``).
 BATCH_COLUMNS = tuple(COLUMN_UNITS)
 
 

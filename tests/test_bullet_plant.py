@@ -270,7 +270,7 @@ def test_one_torque_for_both_sides_lets_the_tracks_split_past_a_steep_peak(
         assert abs(left - right) < (1e-4 if terrain == "snow_literature" else 1e-6)
 
 
-@pytest.mark.parametrize("lam, split_max", [(8.0, 0.01), (16.0, 1e-6)])
+@pytest.mark.parametrize("lam, split_max", [(8.0, 0.01), (16.0, 1e-8)])
 def test_a_surface_for_each_track_holds_them_together_past_the_steep_peak(
         lam: float, split_max: float) -> None:
     """With ``per_side`` the track that slips more gets less torque. On the peak of the stiff
@@ -483,7 +483,7 @@ def test_a_vehicle_that_turns_over_stops_the_run(axis: str) -> None:
 def test_the_accelerometer_reads_gravity_along_the_pitched_hull(name: str) -> None:
     """The specific force along the hull's axis: its mean over 2-4 s is the hull's
     acceleration plus g sin(pitch), which the pitch of a driving (nose up) or braking (nose
-    down) hull puts into it (measured within 2-3 %)."""
+    down) hull puts into it (measured within 2-3 %; tested to 5 %)."""
     cols = bullet_run(name, True).trajectory.as_dict()
     window = (cols["t"] >= 2.0) & (cols["t"] <= 4.0)
     t, va = cols["t"][window], cols["va"][window]
@@ -491,7 +491,7 @@ def test_the_accelerometer_reads_gravity_along_the_pitched_hull(name: str) -> No
     gravity = GRAVITY * float(np.mean(np.sin(cols["pitch"][window])))
     assert abs(gravity) > 0.1  # m/s^2: enough pitch to tell
     assert np.sign(gravity) == (1.0 if name.startswith("accel") else -1.0)
-    assert float(np.mean(cols["accel"][window])) - acceleration == pytest.approx(gravity, rel=0.1)
+    assert float(np.mean(cols["accel"][window])) - acceleration == pytest.approx(gravity, rel=0.05)
 
 
 def test_the_multibody_at_240_hz_gives_the_1_khz_result() -> None:
