@@ -998,6 +998,11 @@ class TerrainModel:
         self._resistance_terms = _resistance_terms(weight, vehicle, terrain)
         self._tw0 = vehicle.tw0
 
+    @property
+    def drag_coefficient(self) -> Number:
+        """``0.5 rho Cd A`` (kg/m): the air drag is this times ``va |va|``."""
+        return self._resistance_terms[2]
+
     def slip_and_denominator(self, va: Number, vt: Number,
                              abs_va: Number | None = None) -> tuple[Number, Number]:
         """Slip ratio (-) and the speed it is referred to, ``max(|va|, |vt|, v_floor)`` (m/s).

@@ -172,6 +172,33 @@ def test_energy_balance(name: str) -> None:
     assert abs(balance) > 1e4  # the terms are not trivially zero
 
 
+def test_a_light_vehicle_under_strong_drag_is_integrated_stably() -> None:
+    """A 10 kg vehicle with 100 m^2 of front at 100 m/s: the drag's rate 2 (0.5 rho Cd A)
+    |va| / M is 1.2e4 1/s, twelve times what a 1 ms RK4 step holds (the run diverged at
+    3 ms before the substeps took it in). With them the 1 ms run follows a 10 us one
+    (measured: 0.3 % after 1 ms, 0.1 % after 10 ms, 1e-10 after 100 ms), and its first
+    millisecond the closed form of drag alone, v0 / (1 + k v0 t / M) (0.15 %)."""
+    from stctv_bullet.params import ControllerParams, DriverParams, RunParams
+    from stctv_bullet.terrain import TerrainModel
+
+    base = shipped("accel_frozen_snow", True)
+    scenario = replace(
+        base, vehicle=replace(base.vehicle, mass=10.0, cd=10.0, frontal_area=100.0),
+        initial=InitialState(va=100.0, vt=100.0, torque=0.0), driver=DriverParams(0.0),
+        controller=ControllerParams(enabled=False),
+        run=RunParams(duration=0.1, dt=0.001, control_rate=1000.0))
+    fine = replace(scenario, run=RunParams(duration=0.1, dt=1e-5, control_rate=1000.0))
+    coarse_va, fine_va = (run_closed_loop(s, AnalyticPlant(s), "analytic").trajectory.column("va")
+                          for s in (scenario, fine))
+    assert np.all(np.isfinite(coarse_va)) and coarse_va[-1] < 0.02 * coarse_va[0]
+    assert coarse_va[1] == pytest.approx(fine_va[1], rel=0.01)
+    assert coarse_va[10] == pytest.approx(fine_va[10], rel=0.005)
+    assert coarse_va[-1] == pytest.approx(fine_va[-1], rel=1e-6)
+    k = TerrainModel(scenario.vehicle, scenario.terrain).drag_coefficient
+    drag_alone = 100.0 / (1.0 + k * 100.0 * 0.001 / scenario.vehicle.mass)
+    assert coarse_va[1] == pytest.approx(drag_alone, rel=0.01)
+
+
 def test_brake_never_spins_a_track_backwards() -> None:
     for name in ("brake_frozen_snow", "brake_frozen_snow_no_tc"):
         assert np.min(analytic_run(name, True).trajectory.column("vt")) >= 0.0

@@ -56,7 +56,8 @@ class PlantModel:
         ``r / Jw`` (1/(kg m)): how one sprocket's torque speeds its track up.
     """
 
-    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "slip_stiffness", "_friction_rate")
+    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "slip_stiffness", "drag_stiffness",
+                 "_friction_rate")
 
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None) -> None:
         self.terrain = TerrainModel(vehicle, terrain, xp=xp)
@@ -71,6 +72,9 @@ class PlantModel:
         probe = SLOPE_PROBE_SLIP if self.xp is not np else np.full(
             np.shape(self.terrain.weight) or (1,), SLOPE_PROBE_SLIP)
         self.slip_stiffness = self.terrain.traction(probe) / SLOPE_PROBE_SLIP
+        #: d(drag / M)/d|va| per unit speed, 2 (0.5 rho Cd A) / M (1/m): the drag's stiffness,
+        #: |va| times this, which only a very light vehicle with a large front feels.
+        self.drag_stiffness = 2.0 * self.terrain.drag_coefficient / self.mass
 
     def drive_rate(self, torque: Number) -> Number:
         """``r T / Jw`` (m/s^2): the track acceleration one sprocket's torque gives."""
@@ -185,11 +189,15 @@ def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel) -> Numb
     |vt|, 0.1 m/s), with dH/di at most its value at zero slip. On frozen snow ``lambda`` is
     3 100 1/s at rest: beyond a 1 ms step's reach (|lambda h| = 3.1 > 2.785), where RK4 rings
     in a limit cycle that holds a vehicle at rest whatever the torque. From D = 1.6 m/s on,
-    one substep is enough and the integration is the plain fixed-step RK4.
+    one substep is enough and the integration is the plain fixed-step RK4. The air drag's own
+    rate ``2 (0.5 rho Cd A) |va| / M`` is added (an upper bound of the sum's): 5e-2 1/s for
+    the M113 at 100 m/s, 1e4 1/s for a 10 kg vehicle with 100 m^2 of front, which it needs.
     """
     xp = model.xp
-    denominator = _denominator(xp.abs(va), xp.abs(vt), xp)
-    rate = model.slip_stiffness / denominator * (1.0 / model.mass + model.b2)
+    abs_va = xp.abs(va)
+    denominator = _denominator(abs_va, xp.abs(vt), xp)
+    rate = (model.slip_stiffness / denominator * (1.0 / model.mass + model.b2)
+            + model.drag_stiffness * abs_va)
     if xp is np:
         return np.maximum(np.ceil(rate * h / RK4_STABLE_STEP), 1.0)
     substeps = rate * h / RK4_STABLE_STEP
