@@ -642,9 +642,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_DIVERGED
     except OSError as err:  # the output checked writable before the run, and then not
-        where = f"{err.filename}: " if err.filename else ""
-        print(f"error: {where}cannot write it ({err.strerror or err}); what was written "
-              "before is listed above", file=sys.stderr)
+        reason = err.strerror or str(err)
+        if err.filename:  # a results file; those before it were said as they landed
+            message = (f"{err.filename}: cannot write it ({reason}); the files written "
+                       "before it, if any, are listed above")
+        else:  # standard output (a full device): the files were written all the same
+            message = f"cannot write the command's output ({reason})"
+        try:
+            print(f"error: {message}", file=sys.stderr)
+        except OSError:
+            pass
         return EXIT_CANNOT_WRITE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

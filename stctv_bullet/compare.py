@@ -14,6 +14,7 @@ from .loop import RunResult
 from .params import Scenario
 from .results import (
     METRIC_UNITS,
+    Announcer,
     atomic_write_text,
     json_text,
     rms_and_max,
@@ -218,7 +219,7 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
     document : dict, optional
         :func:`comparison_document` of ``results``, if already made.
     on_written : callable, optional
-        Called with each file once it is written.
+        Called with each file once it is written (as in ``runner.write_run``).
     """
     out_dir = Path(out_dir)
     engines = list(results)
@@ -227,16 +228,15 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
     if document is None:
         document = comparison_document(results)
     json_path, png_path = (out_dir / name for name in COMPARISON_FILES)
+    done = Announcer(on_written)
     atomic_write_text(json_path, json_text(document))
-    if on_written is not None:
-        on_written(json_path)
+    done(json_path)
     from .plots import plot_comparison  # matplotlib: imported by the commands that draw
 
     plot_comparison({e: r.trajectory.as_dict() for e, r in results.items()}, png_path,
                     f"{scenario.name}: {' vs '.join(engines)}", reference.slip_target)
-    if on_written is not None:
-        on_written(png_path)
-    return [json_path, png_path]
+    done(png_path)
+    return done.finish()
 
 
 #: Labels of the side-by-side metrics in :func:`comparison_lines` (units: ``METRIC_UNITS``).

@@ -7,9 +7,10 @@ import math
 import os
 import tempfile
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import orjson
@@ -446,6 +447,40 @@ def _write_replacing(path: Path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+class Announcer:
+    """Says each written file through ``on_written`` (None: nothing to say) as it lands, and
+    keeps an announcement that fails (a closed or full stdout) until :meth:`finish`: what
+    cannot be said must not stop the files after it from being written.
+
+    Parameters
+    ----------
+    on_written : callable or None
+        Called with each written file.
+    """
+
+    def __init__(self, on_written: Callable[[Path], None] | None) -> None:
+        self._on_written = on_written
+        self._failure: Exception | None = None
+        #: The files written so far, in order.
+        self.written: list[Path] = []
+
+    def __call__(self, path: Path) -> None:
+        """Record ``path`` as written and say so (unless saying has failed before)."""
+        self.written.append(path)
+        if self._on_written is None or self._failure is not None:
+            return
+        try:
+            self._on_written(path)
+        except Exception as err:  # noqa: BLE001 - raised again by finish()
+            self._failure = err
+
+    def finish(self) -> list[Path]:
+        """The files written; raises the announcement's failure, if one failed."""
+        if self._failure is not None:
+            raise self._failure
+        return self.written
 
 
 def json_text(data: Any) -> str:

@@ -19,7 +19,14 @@ from . import __version__
 from .loop import RunResult, run_closed_loop
 from .params import Scenario
 from .plants.base import Plant
-from .results import COLUMN_DESCRIPTIONS, METRIC_UNITS, atomic_write_text, json_text, settling_band
+from .results import (
+    COLUMN_DESCRIPTIONS,
+    METRIC_UNITS,
+    Announcer,
+    atomic_write_text,
+    json_text,
+    settling_band,
+)
 from .terrain import peak_slip
 
 #: Engines by name; the first is the default of ``run``.
@@ -199,17 +206,12 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
     run's files are removed first, so a write stopped half-way (a signal while plotting, a
     full disk) leaves this run's files so far and none of the last one's. ``on_written`` is
     called with each file once it is written, so that a command can say what exists before a
-    later write fails.
+    later write fails; if it fails itself (a closed stdout), the remaining files are written
+    first and its error raised then.
     """
     out_dir = Path(out_dir)
     scenario = result.scenario
-    written: list[Path] = []
-
-    def done(path: Path) -> None:
-        written.append(path)
-        if on_written is not None:
-            on_written(path)
-
+    done = Announcer(on_written)
     csv_path, summary_path, plot_path = paths = [out_dir / name for name in RUN_FILES]
     for path in paths:
         path.unlink(missing_ok=True)
@@ -227,4 +229,4 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
                  f"{scenario.name} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak)
         done(plot_path)
-    return written
+    return done.finish()

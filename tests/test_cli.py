@@ -876,13 +876,28 @@ def test_a_results_file_that_cannot_be_written_after_the_run_is_one_line(
                  "--set", "scenario.duration=0.05"]) == 1
     captured = capsys.readouterr()
     err = captured.err.strip().splitlines()
-    expected = (f"error: {out / 'plot.png'}: cannot write it (No space left on device); what "
-                "was written before is listed above")
+    expected = (f"error: {out / 'plot.png'}: cannot write it (No space left on device); the "
+                "files written before it, if any, are listed above")
     assert err == [expected]
     written = [line for line in captured.out.splitlines() if line.startswith("wrote ")]
     assert written == [f"wrote {out / 'trajectory.csv'}", f"wrote {out / 'summary.json'}"]
     assert sorted(path.name for path in out.iterdir()) == ["summary.json", "trajectory.csv"]
     assert "final speed" in captured.out
+
+
+def test_an_output_that_cannot_be_said_does_not_stop_the_files(tmp_path: Path) -> None:
+    """stdout on a full device: every results file is still written, then one line, exit 1."""
+    out = tmp_path / "r"
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "stctv_bullet", "run", "--engine",
+                               "analytic", "--out", str(out), "--set", "scenario.duration=0.05"],
+                              stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+                              check=False)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "error: cannot write the command's output (No space left on device)")
+    assert sorted(path.name for path in out.iterdir()) == ["plot.png", "summary.json",
+                                                           "trajectory.csv"]
 
 
 def test_a_comparison_that_stops_early_leaves_nothing_of_the_last_one(tmp_path: Path) -> None:
