@@ -107,8 +107,11 @@ SETTLING_BAND_MIN = 0.005
 def settling_band(slip_target: Any) -> Any:
     """Band around ``slip_target`` (-) that counts as settled: a tenth of the target, within
     [SETTLING_BAND_MIN, SETTLING_BAND] (0.005 on stiff snow's 0.018, 0.02 on frozen snow's
-    0.2); a float for a float, an array for an array."""
-    band = np.clip(SETTLING_FRACTION * np.abs(slip_target), SETTLING_BAND_MIN, SETTLING_BAND)
+    0.2), and never more than half the target, so that a slip of 0 (a stalled track) is
+    outside it; a float for a float, an array for an array."""
+    size = np.abs(slip_target)
+    band = np.minimum(np.clip(SETTLING_FRACTION * size, SETTLING_BAND_MIN, SETTLING_BAND),
+                      0.5 * size)
     return band if isinstance(slip_target, np.ndarray) else float(band)
 
 #: A braking run has stopped once the true ground speed falls below this (m/s).

@@ -61,12 +61,15 @@ def test_empty_table_is_its_header() -> None:
 def test_the_settling_band_is_a_tenth_of_a_small_target() -> None:
     """0.02 about the paper's 0.2 and above; a tenth of the target below, never narrower than
     the realistic sensors' ripple (0.005), so that a start at slip 0 is outside it on the
-    stiff snow (peak 0.018)."""
+    stiff snow (peak 0.018), and never half the target or wider."""
     assert settling_band(0.2) == 0.02 and settling_band(-0.5) == 0.02
     assert settling_band(0.1) == 0.1 * 0.1 and settling_band(-0.07) == 0.1 * 0.07
-    assert settling_band(0.0175) == 0.005 and settling_band(0.0) == 0.005
-    np.testing.assert_array_equal(settling_band(np.array([0.2, -0.07, 0.0175])),
-                                  [0.02, 0.1 * 0.07, 0.005])
+    assert settling_band(0.0175) == 0.005
+    # never half the target or more: a slip of 0 is not settled about a target of 0.004
+    assert settling_band(0.004) == 0.002 and settling_band(-0.004) == 0.002
+    assert settling_time(np.arange(3) * 0.1, np.zeros(3), 0.004) is None
+    np.testing.assert_array_equal(settling_band(np.array([0.2, -0.07, 0.0175, 0.004])),
+                                  [0.02, 0.1 * 0.07, 0.005, 0.002])
     t = np.arange(5) * 0.1
     # A stiff snow's start: 0 slip is 0.0175 from the target, far outside its band.
     assert settling_time(t, np.array([0.0, 0.01, 0.014, 0.0176, 0.0175]), 0.0175) == 0.2
