@@ -236,6 +236,8 @@ _ENCODER_COUNTS = _Rule(lambda v: 1 <= v <= ENCODER_COUNTS_MAX,
 MAX_INITIAL_SPEED = 100.0  # also the largest radar noise (m/s): beyond, it measures nothing
 MAX_DRAG_COEFFICIENT = 10.0  # (-): a flat plate's is 1.2, the M113's 0.9 (params)
 MAX_FRONTAL_AREA = 100.0  # (m^2): the M113's is 5.6 (params)
+MAX_TRACK_LENGTH = 50.0  # (m): the M113's contact is 2.67 m
+MAX_TRACK_WIDTH = 10.0  # (m): the M113's track is 0.38 m wide
 _INITIAL_SPEED = _Rule(lambda v: 0 <= v <= MAX_INITIAL_SPEED,
                        f">= 0 and <= {MAX_INITIAL_SPEED:g} m/s")
 
@@ -258,8 +260,12 @@ _RULES: dict[str, _Rule] = {
     "vehicle.mass": _POSITIVE,
     "vehicle.r": _POSITIVE,
     "vehicle.jw": _POSITIVE,
-    "vehicle.track_length": _POSITIVE,
-    "vehicle.track_width": _POSITIVE,
+    # A track's contact is a few metres long and under a metre wide (the M113's 2.67 and
+    # 0.38 m); far beyond, the traction's terms overflow (track_width = 1e307).
+    "vehicle.track_length": _Rule(lambda v: 0 < v <= MAX_TRACK_LENGTH,
+                                  f"> 0 and <= {MAX_TRACK_LENGTH:g} m"),
+    "vehicle.track_width": _Rule(lambda v: 0 < v <= MAX_TRACK_WIDTH,
+                                 f"> 0 and <= {MAX_TRACK_WIDTH:g} m"),
     "vehicle.tw0": _NON_NEGATIVE,
     # A bluff body's drag coefficient is 1-2 and a vehicle's front a few m^2: beyond these the
     # drag is so stiff that the run diverges at its first step (cd = 1e300).
@@ -867,8 +873,6 @@ def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: s
     weight = vehicle.weight
     checks = (
         ("vehicle", "mass", "the weight M g", (), lambda: (weight,)),
-        ("vehicle", "track_width", "the contact area 2 b L", ("vehicle.track_length",),
-         lambda: (2.0 * vehicle.track_width * vehicle.track_length,)),
         ("terrain", "c", "the cohesion's share of the traction A c",
          ("vehicle.track_width", "vehicle.track_length"),
          lambda: (2.0 * vehicle.track_width * vehicle.track_length * terrain.c,)),

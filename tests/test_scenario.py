@@ -323,8 +323,8 @@ ERROR_CASES = [
     # finite keys whose products are not: the plants would divide inf by inf at rest
     ("drag-huge", "[vehicle]\ncd = 1e300\n", "vehicle.cd", ["<= 10"]),
     ("front-huge", "[vehicle]\nfrontal_area = 1e308\n", "vehicle.frontal_area", ["<= 100 m^2"]),
-    ("width-huge", "[vehicle]\ntrack_width = 1e308\n", "vehicle.track_width",
-     ["the contact area 2 b L non-finite"]),
+    ("width-huge", "[vehicle]\ntrack_width = 1e307\n", "vehicle.track_width", ["<= 10 m"]),
+    ("length-huge", "[vehicle]\ntrack_length = 1e308\n", "vehicle.track_length", ["<= 50 m"]),
     ("cohesion-huge", "[terrain]\nc = 1e308\n", "terrain.c",
      ["the cohesion's share of the traction A c non-finite"]),
     ("shear-tiny", "[terrain]\nkw = 1e-320\n", "terrain.kw",
