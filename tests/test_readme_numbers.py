@@ -186,34 +186,36 @@ def test_the_substeps_at_rest() -> None:
 @pytest.mark.bullet
 @pytest.mark.parametrize("per_side", [False, True])
 @pytest.mark.parametrize("lam", [8.0, 16.0])
-@pytest.mark.parametrize("ideal", [True, False])
-def test_the_per_side_table(per_side: bool, lam: float, ideal: bool) -> None:
-    """Every row of "A sliding surface for each track", whole: both engines' final speeds,
-    their difference, its split by force, and how far apart the tracks' shear slips are after
-    2 s."""
+def test_the_per_side_table(per_side: bool, lam: float) -> None:
+    """Every row of "A sliding surface for each track", whole, each realistic row right under
+    its controller's ideal one: both engines' final speeds, their difference, its split by
+    force, and how far apart the tracks' shear slips are after 2 s."""
     from stctv_bullet.compare import difference_breakdown
     from stctv_bullet.params import TERRAIN_PRESETS
     from stctv_bullet.plants.bullet import BulletPlant
 
-    scenario = shipped("accel_frozen_snow", ideal)
-    scenario = replace(
-        scenario, terrain=TERRAIN_PRESETS["snow_literature"], terrain_preset="snow_literature",
-        controller=replace(scenario.controller, slip_target="peak", lam=lam, per_side=per_side))
-    analytic = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
-    plant = BulletPlant(scenario)
-    try:
-        bullet = run_closed_loop(scenario, plant, "bullet")
-    finally:
-        plant.close()
-    cols = bullet.trajectory.as_dict()
-    late = cols["t"] > 2.0
-    apart = np.mean(np.abs(cols["slip_state_left"][late] - cols["slip_state_right"][late]))
-    fast, slow = analytic.summary()["final_speed"], bullet.summary()["final_speed"]
-    terms = difference_breakdown(analytic, bullet)["relative"]["terms"]
-    # The realistic row follows the ideal one, with the controller's cell left empty.
+    cells = []
+    for ideal in (True, False):
+        scenario = shipped("accel_frozen_snow", ideal)
+        scenario = replace(
+            scenario, terrain=TERRAIN_PRESETS["snow_literature"],
+            terrain_preset="snow_literature",
+            controller=replace(scenario.controller, slip_target="peak", lam=lam,
+                               per_side=per_side))
+        analytic = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+        plant = BulletPlant(scenario)
+        try:
+            bullet = run_closed_loop(scenario, plant, "bullet")
+        finally:
+            plant.close()
+        cols = bullet.trajectory.as_dict()
+        late = cols["t"] > 2.0
+        apart = np.mean(np.abs(cols["slip_state_left"][late] - cols["slip_state_right"][late]))
+        fast, slow = analytic.summary()["final_speed"], bullet.summary()["final_speed"]
+        terms = difference_breakdown(analytic, bullet)["relative"]["terms"]
+        cells.append(f"{fast:.2f} m/s | {slow:.2f} m/s | {100.0 * (slow / fast - 1.0):+.1f} % | "
+                     f"{100.0 * terms['load_transfer']:+.1f} % | "
+                     f"{100.0 * terms['slip_history']:+.1f} % | {apart:.4f} |")
     controller = (f"per side, lam {lam:.0f}/s" if per_side else
                   "one torque, lam 8/s (the paper)" if lam == 8.0 else "one torque, lam 16/s")
-    row = f"| {controller} | ideal |" if ideal else "| | realistic |"
-    says(f"{row} {fast:.2f} m/s | {slow:.2f} m/s | {100.0 * (slow / fast - 1.0):+.1f} % | "
-         f"{100.0 * terms['load_transfer']:+.1f} % | {100.0 * terms['slip_history']:+.1f} % | "
-         f"{apart:.4f} |")
+    says(f"| {controller} | ideal | {cells[0]} | | realistic | {cells[1]}")
