@@ -219,7 +219,6 @@ def _default_out(command: str, name: str, engine: str = "analytic") -> Path:
 def cmd_run(args: argparse.Namespace) -> int:
     """``run``: one scenario on one engine; writes the results folder."""
     from .runner import RUN_FILES, OutputError, prepare_output_dir, run_scenario, write_run
-
     from .scenario import unread_by_engine
 
     scenario = load(args.scenario, args.set)

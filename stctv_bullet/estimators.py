@@ -315,10 +315,9 @@ class StateEstimator:
         va = f.update(meas.ground_speed, meas.accel)
         if self._ideal:
             va = meas.ground_speed
-        self._last = estimate_state(va, meas.omega_left, meas.omega_right,
-                                    meas.accel - f.offset, self._radius, self._mass,
-                                    self._terrain, self._use_model)
-        self._last_accel_reading = meas.accel - f.offset
+        self._last_accel_reading = accel = meas.accel - f.offset
+        self._last = estimate_state(va, meas.omega_left, meas.omega_right, accel, self._radius,
+                                    self._mass, self._terrain, self._use_model)
         return self._last
 
     def side_estimates(self, meas: Measurements) -> tuple[Estimate, Estimate]:
@@ -335,9 +334,8 @@ class StateEstimator:
         common = self._last
         if common is None:
             raise RuntimeError("side_estimates() needs an update() first")
-        sides = (estimate_state(common.va, omega, omega, self._last_accel_reading,
-                                self._radius, self._mass, self._terrain, self._use_model)
-                 for omega in (meas.omega_left, meas.omega_right))
-        left, right = (side if side.accel == common.accel else replace(side, accel=common.accel)
-                       for side in sides)
+        left, right = (replace(estimate_state(common.va, omega, omega, self._last_accel_reading,
+                                              self._radius, self._mass, self._terrain,
+                                              self._use_model), accel=common.accel)
+                       for omega in (meas.omega_left, meas.omega_right))
         return left, right

@@ -114,6 +114,7 @@ def settling_band(slip_target: Any) -> Any:
                       0.5 * size)
     return band if isinstance(slip_target, np.ndarray) else float(band)
 
+
 #: A braking run has stopped once the true ground speed falls below this (m/s).
 STOP_SPEED = 0.05
 
@@ -379,12 +380,12 @@ def summarize(
         "slip_target": slip_target,
     }
     mask = np.ones(len(t), dtype=bool) if controlled is None else controlled
-    summary["settling_time"] = settling_time(t[mask], slip[mask], slip_target) if mask.any() else None
-    summary["final_slip"] = float(slip[mask][-1]) if mask.any() else None
+    held = slip[mask]  # the rows the controller set
+    summary["settling_time"] = settling_time(t[mask], held, slip_target) if len(held) else None
+    summary["final_slip"] = float(held[-1]) if len(held) else None
     # The deepest slip while the controller held it: what an anti-lock run is judged by, as
     # max_slip takes in the driver's locked brake at the end.
-    held = slip[mask]
-    summary["controlled_max_slip"] = float(held[np.argmax(np.abs(held))]) if mask.any() else None
+    summary["controlled_max_slip"] = float(held[np.argmax(np.abs(held))]) if len(held) else None
     if braking:
         stop_time, stop_distance = stopping_point(t, va, dist)
         summary["stop_time"] = stop_time

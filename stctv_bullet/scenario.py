@@ -128,8 +128,9 @@ class ScenarioError(ValueError):
         Dotted key such as ``"controller.eta"``, the table alone (``"controller"``) for a
         problem of the whole table, or None for a problem of the whole file.
     related : tuple of str
-        Dotted keys of the same table whose values the problem also depends on (``dt`` for a
-        control rate that is no whole number of physics steps), given as ``related=``.
+        Dotted keys whose values the problem also depends on (``dt`` for a control rate that
+        is no whole number of physics steps), given as ``related=``: a key of the same table
+        by its name, one of another table as ``table.key``.
     """
 
     def __init__(
@@ -141,7 +142,8 @@ class ScenarioError(ValueError):
         related: tuple[str, ...] = (),
     ) -> None:
         self.path = path
-        self.related = tuple(f"{table}.{other}" for other in related)
+        # A key of the same table by its name, one of another table dotted.
+        self.related = tuple(other if "." in other else f"{table}.{other}" for other in related)
         if table is None:
             self.key: str | None = None
             where = ""
@@ -809,7 +811,7 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         # The stiffness is the traction's slope over the inertias 1/M + r^2 / (2 Jw): name the
         # one that dominates, as making it heavier is what helps.
         key = "jw" if vehicle.b2 > 1.0 / vehicle.mass else "mass"
-        error = ScenarioError(
+        raise ScenarioError(
             source,
             f"{getattr(vehicle, key):g} {'kg m^2' if key == 'jw' else 'kg'} makes the track "
             f"slip at rest so stiff (with this terrain's traction slope) that it needs "
@@ -818,12 +820,10 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
             "grows with terrain.c, terrain.phi_deg and track_length / terrain.kw)",
             "vehicle",
             key,
+            # The slope's own keys too, so that the --set that made it is named.
+            related=("mass", "jw", "r", "track_length", "track_width", "terrain.kw",
+                     "terrain.c", "terrain.phi_deg", "terrain.kr", "terrain.preset"),
         )
-        # The slope's own keys, in their tables, so that the --set that made it is named.
-        error.related = ("vehicle.mass", "vehicle.jw", "vehicle.r", "vehicle.track_length",
-                         "vehicle.track_width", "terrain.kw", "terrain.c", "terrain.phi_deg",
-                         "terrain.kr", "terrain.preset")
-        raise error
 
     controller = scenario.controller
     torque = scenario.initial.torque
@@ -862,7 +862,11 @@ def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: s
     """The constants both plants multiply by must be finite numbers: each key may be within
     its range while their product overflows (c = 1e308 gives an infinite traction, and
     inf * 0 a NaN at rest, which would end the run as if it diverged)."""
-    from stctv_bullet.terrain import _traction_terms, compaction_resistance
+    from stctv_bullet.terrain import (
+        _strength_parts,
+        _traction_terms,
+        compaction_resistance,
+    )
 
     def finite(compute: Callable[[], Any]) -> bool:
         try:
@@ -875,9 +879,9 @@ def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: s
         ("vehicle", "mass", "the weight M g", (), lambda: (weight,)),
         ("terrain", "c", "the cohesion's share of the traction A c",
          ("vehicle.track_width", "vehicle.track_length"),
-         lambda: (2.0 * vehicle.track_width * vehicle.track_length * terrain.c,)),
+         lambda: _strength_parts(weight, vehicle, terrain)[:1]),
         ("terrain", "phi_deg", "the friction's share of the traction W tan(phi)",
-         ("vehicle.mass",), lambda: (weight * terrain.tan_phi,)),
+         ("vehicle.mass",), lambda: _strength_parts(weight, vehicle, terrain)[1:]),
         ("terrain", "c", "the traction's peak Kr (A c + W tan phi)",
          ("terrain.phi_deg", "terrain.kr", "vehicle.track_width", "vehicle.track_length",
           "vehicle.mass"),
@@ -891,12 +895,10 @@ def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: s
     )
     for table, key, what, related, compute in checks:
         if not finite(compute):
-            error = ScenarioError(
+            raise ScenarioError(
                 source, f"{getattr(vehicle if table == 'vehicle' else terrain, key):g} makes "
                         f"{what} non-finite, with the scenario's other values; allowed: values "
-                        "whose products stay finite", table, key)
-            error.related = related
-            raise error
+                        "whose products stay finite", table, key, related)
 
 
 def _check_time_base(run: RunParams, source: str) -> None:

@@ -323,13 +323,20 @@ def _resistance_terms(weight: Any, vehicle: VehicleParams,
     return compaction_resistance(weight, vehicle, terrain) + c0, c1, _drag_coefficient(vehicle)
 
 
+def _strength_parts(weight: Any, vehicle: VehicleParams,
+                    terrain: TerrainParams) -> tuple[Any, Any]:
+    """The two parts of both tracks' shear strength (N): cohesion ``A c`` over the contact
+    area ``A = 2 b L``, and friction ``W tan phi``."""
+    area = 2.0 * vehicle.track_width * vehicle.track_length
+    return area * terrain.c, weight * terrain.tan_phi
+
+
 def _traction_terms(weight: Any, vehicle: VehicleParams,
                     terrain: TerrainParams) -> tuple[Any, Any, Any]:
     """State-independent terms of H(i): ``(Kr (A c + W tan phi), -L/Kw, a e / 2)``."""
-    length = vehicle.track_length
-    area = 2.0 * vehicle.track_width * length
-    strength = area * terrain.c + weight * terrain.tan_phi
-    return terrain.kr * strength, -(length / terrain.kw), _hump_half(terrain.kr)
+    cohesion, friction = _strength_parts(weight, vehicle, terrain)
+    return (terrain.kr * (cohesion + friction), -(vehicle.track_length / terrain.kw),
+            _hump_half(terrain.kr))
 
 
 def _drag_coefficient(vehicle: VehicleParams) -> Any:
@@ -624,6 +631,12 @@ def elastoplastic_shear(j: np.ndarray, origin: np.ndarray, excursion: np.ndarray
     return fraction
 
 
+def _transport_speed(va: float, vt: float) -> float:
+    """The speed c (m/s) at which points pass through the contact: whichever of ``va`` and
+    ``vt`` is larger in magnitude, with its sign (:class:`ShearHistory`)."""
+    return va if abs(va) >= abs(vt) else vt
+
+
 class ShearHistory:
     """The shear displacement along one track's contact, carried through it as the belt moves:
     the brush model of how the shear builds up (the engine's ``[bullet] track_shear =
@@ -709,7 +722,7 @@ class ShearHistory:
         ``vt`` (m/s) held for long: the slip ``(vt - va) / max(|va|, |vt|)`` with no speed floor
         (none limits the history), entering at the front unless the larger speed is negative;
         no shear at rest."""
-        speed = va if abs(va) >= abs(vt) else vt
+        speed = _transport_speed(va, vt)
         self.set_steady((vt - va) / abs(speed) if speed != 0.0 else 0.0, forward=speed >= 0.0)
 
     def _law(self, j: np.ndarray) -> np.ndarray:
@@ -755,7 +768,7 @@ class ShearHistory:
         """Carry the profile over a step ``dt`` (s) at ground speed ``va`` and track speed
         ``vt`` (m/s), both held over the step, and update each marker's shear."""
         slide = (vt - va) * dt
-        speed = va if abs(va) >= abs(vt) else vt
+        speed = _transport_speed(va, vt)
         travel = speed * dt
         spacing = self.spacing
         length = self.contact_length
@@ -858,6 +871,7 @@ class ShearHistory:
                       for load, cohesion, fraction in zip(loads, self._cohesion_force, fractions)
                       if load > 0.0)
         return out, uniform
+
 
 def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
     """Slip ratio in (0, 1] at which the uniform-pressure tractive force peaks (-).

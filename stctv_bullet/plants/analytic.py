@@ -275,7 +275,7 @@ class AnalyticPlant:
         Vehicle, terrain, initial speeds and the physics step ``scenario.run.dt``.
     """
 
-    extra_units: dict[str, str] = {}
+    extra_units: ClassVar[dict[str, str]] = {}
     extra_descriptions: ClassVar[dict[str, str]] = {}
     #: The forces of a state are those at the state (eq. 2-3 evaluated there).
     forces_are_period_means = False

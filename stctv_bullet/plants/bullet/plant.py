@@ -85,7 +85,7 @@ class BulletPlant:
     opposes its motion and can hold it at rest but never turns it backwards.
     """
 
-    extra_units: dict[str, str] = {
+    extra_units: ClassVar[dict[str, str]] = {
         "va_sensor_mount": "m/s",
         "vt_left": "m/s",
         "vt_right": "m/s",

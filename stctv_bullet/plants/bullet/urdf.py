@@ -172,11 +172,15 @@ class VehicleLayout:
     @property
     def belt_mass_per_side(self) -> float:
         """One track belt (kg): whatever ``mass`` leaves after the hull and the running gear."""
-        v = self.vehicle
-        belt = 0.5 * (v.mass - v.hull_mass) - self.running_gear_mass_per_side
+        belt = self._belt_mass_left()
         if belt < 0.0:
             raise ValueError(f"hull and running gear weigh more than the vehicle ({belt:.1f} kg belt)")
         return belt
+
+    def _belt_mass_left(self) -> float:
+        """What ``mass`` leaves a belt (kg), negative where the bodies outweigh it."""
+        v = self.vehicle
+        return 0.5 * (v.mass - v.hull_mass) - self.running_gear_mass_per_side
 
     @property
     def hull_link_mass(self) -> float:
@@ -205,11 +209,15 @@ class VehicleLayout:
     @property
     def belt_spin_inertia(self) -> float:
         """The belt's rotational share of the sprocket link's spin inertia (kg m^2)."""
-        v = self.vehicle
-        share = self.sprocket_link_spin_inertia - v.sprocket_spin_inertia - v.sprocket_axle_inertia
+        share = self._belt_spin_left()
         if share < 0.0:
-            raise ValueError(f"running gear alone exceeds jw = {v.jw} kg m^2")
+            raise ValueError(f"running gear alone exceeds jw = {self.vehicle.jw} kg m^2")
         return share
+
+    def _belt_spin_left(self) -> float:
+        """What ``jw`` leaves the belt's spin (kg m^2), negative where the gear exceeds it."""
+        v = self.vehicle
+        return self.sprocket_link_spin_inertia - v.sprocket_spin_inertia - v.sprocket_axle_inertia
 
     def problems(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """What keeps this vehicle from being built as a multibody: (``[vehicle]`` key, what
@@ -223,16 +231,17 @@ class VehicleLayout:
         """
         v = self.vehicle
         found = []
-        heavy = v.hull_mass + 2.0 * self.running_gear_mass_per_side
-        if v.mass < heavy:
+        belt = self._belt_mass_left()
+        if belt < 0.0:
+            heavy = v.mass - 2.0 * belt
             problem = (f"{v.mass:g} kg is less than the multibody's hull and running gear "
                        f"weigh ({heavy:.6g} kg, without track belts)")
             found.append(("mass", problem, ("hull_mass", "sprocket_mass", "idler_mass",
                                             "road_wheel_mass", "arm_mass",
                                             "road_wheels_per_side")))
-        gear = (self.referred_inertia_without_sprocket_link() + v.sprocket_spin_inertia
-                + v.sprocket_axle_inertia)
-        if v.jw < gear:
+        spin = self._belt_spin_left()
+        if spin < 0.0:
+            gear = v.jw - spin
             problem = (f"{v.jw:g} kg m^2 is less than the multibody's running gear alone gives "
                        f"its sprocket ({gear:.6g} kg m^2, without the belt)")
             found.append(("jw", problem, ("sprocket_spin_inertia", "sprocket_axle_inertia",
@@ -504,4 +513,3 @@ def check_buildable(scenario: Scenario) -> None:
 
 if __name__ == "__main__":  # pragma: no cover - a maintenance command
     print(write_urdf())
-
