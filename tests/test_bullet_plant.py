@@ -290,7 +290,8 @@ def test_a_surface_for_each_track_holds_them_together_past_the_steep_peak(
     if lam == 8.0:
         assert (slips[0] - slips[1]) * (torques[0] - torques[1]) < 0.0
     peak = peak_slip(scenario.vehicle, scenario.terrain)
-    assert float(np.mean(cols["slip"][late])) == pytest.approx(peak, abs=1e-3)  # 0.01752
+    # measured 4.7e-5 and 4.9e-5 below the peak (0.01756)
+    assert float(np.mean(cols["slip"][late])) == pytest.approx(peak, abs=2e-4)
 
 
 def test_a_brake_never_turns_a_track_backwards() -> None:
