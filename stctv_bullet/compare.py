@@ -11,7 +11,7 @@ import numpy as np
 
 from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
-from .params import Scenario
+from .params import GRAVITY, Scenario
 from .results import (
     METRIC_UNITS,
     Announcer,
@@ -20,7 +20,7 @@ from .results import (
     rms_and_max,
     settling_band,
 )
-from .terrain import TerrainModel, peak_slip, slip_ratio, tractive_force
+from .terrain import TerrainModel, normal_load, peak_slip, slip_ratio, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
 SLIP_COMPARISON_START = 1.0
@@ -151,9 +151,9 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     # The ground part of the resistance acts at ground level and pitches the hull as the
     # traction does; the engine applies the same two parts (TerrainModel.resistance_parts).
     ground, drag = TerrainModel(v, terrain).resistance_parts(speed)
-    uniform = tractive_force(slip, v.weight, v, terrain)
+    uniform = tractive_force(slip, normal_load(v, terrain), v, terrain)
     shifted = traction_with_load_transfer(slip, v, terrain, cg_height, ground)
-    net = uniform - ground - drag
+    net = uniform - ground - drag - GRAVITY * terrain.grade_sin * v.mass  # M va' on a slope too
     accel_change = (shifted - uniform) / net
     braking = scenario.braking
     # The estimate holds the slip fixed: true where the controller holds it on its target,
@@ -339,8 +339,8 @@ def difference_breakdown(reference: RunResult, other: RunResult,
                          ) -> dict[str, Any] | None:
     """The headline metric's difference between two runs, split by the force it comes from.
 
-    Both vehicles obey ``M dv/dt = H - R`` (the multibody's hull up to its running gear's own
-    momentum), so over the rows both runs cover the speed difference is the initial one plus
+    Both vehicles obey ``M dv/dt = H - R - M g sin(grade)`` (the multibody's hull up to its
+    running gear's own momentum; the slope's pull is the same on both), so over the rows both runs cover the speed difference is the initial one plus
     the impulse of the force difference over M, and the distance difference the time
     integral of that. The force difference splits exactly, through the other run's
     ``traction_uniform`` column (what its own slips would give on the paper's uniform

@@ -23,7 +23,7 @@ import numpy as np
 
 from .params import TerrainParams, VehicleParams
 from .plants.bullet.urdf import VehicleLayout
-from .terrain import piece_tractive_force, tractive_force
+from .terrain import normal_load, piece_tractive_force, tractive_force
 
 
 def wheel_load_changes(ground_force: float, cg_height: float,
@@ -77,8 +77,9 @@ def traction_with_load_transfer(
     n = vehicle.road_wheels_per_side
     stations = np.array(layout.road_wheel_x * 2)  # both sides
     edges = np.array(layout.contact_piece_edges)
-    static = vehicle.weight / (2 * n)
-    traction = tractive_force(slip, vehicle.weight, vehicle, terrain)
+    weight = normal_load(vehicle, terrain)
+    static = weight / (2 * n)
+    traction = tractive_force(slip, weight, vehicle, terrain)
     for _ in range(iterations):
         change = wheel_load_changes(traction - ground_resistance, cg_height, stations)
         loads = np.maximum(static + change[:n], 0.0)  # one side; the other is alike

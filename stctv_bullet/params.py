@@ -130,9 +130,18 @@ def _tan_of_degrees(angle: float) -> float:
     return math.tan(math.radians(angle))
 
 
+def _sin_of_degrees(angle: float) -> float:
+    return math.sin(math.radians(angle))
+
+
+def _cos_of_degrees(angle: float) -> float:
+    return math.cos(math.radians(angle))
+
+
 @dataclass(frozen=True)
 class TerrainParams:
-    """Snow for Wong's shear law and Bekker's pressure-sinkage law (PHYSICS sections 3 and 5)."""
+    """The ground: snow for Wong's shear law and Bekker's pressure-sinkage law (PHYSICS
+    sections 3 and 5), and its slope."""
 
     #: Cohesion (Pa). Wong, Theory of Ground Vehicles, table 2.3, "snow (U.S.)".
     c: float = 1_030.0
@@ -151,6 +160,11 @@ class TerrainParams:
     kphi: float = 196_720.0
     #: Snow depth capping the sinkage (m). CRREL report 95-1, M113 runs on 15 cm of snow.
     depth: float = 0.15
+    #: Slope of the ground along the vehicle's heading (deg), uphill positive. 0 is the paper's
+    #: level ground. On a slope the ground carries M g cos(grade) and the weight's share
+    #: M g sin(grade) pulls the vehicle downhill; an accelerometer feels the specific force,
+    #: which does not contain it.
+    grade_deg: float = 0.0
 
     @property
     def tan_phi(self) -> float:
@@ -163,6 +177,20 @@ class TerrainParams:
         from .terrain import per_element  # (terrain imports this module)
 
         return per_element(_tan_of_degrees, self.phi_deg)
+
+    @property
+    def grade_sin(self) -> float:
+        """sin of the grade (-), per element on a batch's arrays as :attr:`tan_phi`."""
+        from .terrain import per_element
+
+        return per_element(_sin_of_degrees, self.grade_deg)
+
+    @property
+    def grade_cos(self) -> float:
+        """cos of the grade (-), per element on a batch's arrays as :attr:`tan_phi`."""
+        from .terrain import per_element
+
+        return per_element(_cos_of_degrees, self.grade_deg)
 
 
 #: Named terrain presets. ``snow_literature`` keeps the snow of ``frozen_snow`` but with the

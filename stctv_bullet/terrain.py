@@ -905,6 +905,12 @@ def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
     return min(0.5 * (lo + hi) * terrain.kw / vehicle.track_length, 1.0)
 
 
+def normal_load(vehicle: VehicleParams, terrain: TerrainParams) -> Number:
+    """Load the ground carries under both tracks (N): ``M g cos(grade)``, the weight on level
+    ground (``terrain.grade_deg`` = 0, the paper's case)."""
+    return vehicle.weight * terrain.grade_cos
+
+
 def compaction_resistance(weight: Number, vehicle: VehicleParams, terrain: TerrainParams) -> Number:
     """Bekker compaction resistance of both tracks (N), sinkage capped at the snow depth.
 
@@ -957,10 +963,10 @@ def motion_resistance(
     vehicle, terrain :
         Parameters.
     weight : float or ndarray, optional
-        Normal load (N); the vehicle's weight M g by default.
+        Normal load (N); :func:`normal_load` by default.
     """
     if weight is None:
-        weight = vehicle.weight
+        weight = normal_load(vehicle, terrain)
     terms = _resistance_terms(weight, vehicle, terrain)
     xp = _ops(va, *terms)
     return _resistance(va, xp.abs(va), *terms, xp)
@@ -987,7 +993,8 @@ class TerrainModel:
     vehicle : VehicleParams
     terrain : TerrainParams
     weight : float or ndarray, optional
-        Normal load on both tracks (N); the vehicle's weight M g by default.
+        Normal load on both tracks (N); :func:`normal_load` by default (the weight M g on
+        level ground).
     xp : module, optional
         ``numpy`` to work on arrays even when every parameter is a float (a batch of runs that
         differ elsewhere); chosen from the parameters by default.
@@ -1005,7 +1012,7 @@ class TerrainModel:
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams,
                  weight: Number | None = None, xp: Any = None) -> None:
         if weight is None:
-            weight = vehicle.weight
+            weight = normal_load(vehicle, terrain)
         self.xp = ops_for(vehicle, terrain, weight) if xp is None else xp
         self.weight = weight
         self._traction_terms = _traction_terms(weight, vehicle, terrain)

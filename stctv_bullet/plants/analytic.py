@@ -1,10 +1,12 @@
 """The paper's two-state longitudinal model (eq. 2-3), integrated by fixed-step RK4.
 
-    d(va)/dt = (H - R(va)) / M
+    d(va)/dt = (H - R(va)) / M - g sin(grade)
     d(vt)/dt = -Tw(vt) r / Jw - r^2 / (2 Jw) H + r / Jw T
 
 ``H`` is the total traction of both tracks, ``T`` the net torque on ONE sprocket and ``Jw`` one
-side's inertia referred to its sprocket (PHYSICS section 2). Both sides are alike in this model:
+side's inertia referred to its sprocket (PHYSICS section 2). The grade's term is zero on the
+paper's level ground; on a slope the ground also carries only M g cos(grade), which H and R
+take (``terrain.normal_load``). Both sides are alike in this model:
 the plant drives them with the mean of the two torques it is given.
 
 The model is a few plain functions (:func:`plant_forces`, :func:`plant_rates`, :func:`rk4_step`)
@@ -20,7 +22,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..params import Scenario, VehicleParams
+from ..params import GRAVITY, Scenario, VehicleParams
 from ..terrain import Number, TerrainModel, TerrainParams, _denominator
 from .base import PlantDivergence, PlantState
 
@@ -54,10 +56,12 @@ class PlantModel:
         ``r^2 / (2 Jw)`` (1/kg): how the traction of both tracks slows one sprocket.
     b3 : float or ndarray
         ``r / Jw`` (1/(kg m)): how one sprocket's torque speeds its track up.
+    grade_acceleration : float or ndarray
+        ``g sin(grade)`` (m/s^2): how the slope slows the vehicle (0 on level ground).
     """
 
-    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "slip_stiffness", "drag_stiffness",
-                 "_friction_rate")
+    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "grade_acceleration",
+                 "slip_stiffness", "drag_stiffness", "_friction_rate")
 
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None) -> None:
         self.terrain = TerrainModel(vehicle, terrain, xp=xp)
@@ -66,6 +70,10 @@ class PlantModel:
         self.r = vehicle.r
         self.b2 = vehicle.b2
         self.b3 = vehicle.b3
+        grade_acceleration = GRAVITY * terrain.grade_sin
+        # On level ground a batch takes a float 0: x - 0.0 is x, without an array operation.
+        self.grade_acceleration = (0.0 if not np.any(grade_acceleration)
+                                   else grade_acceleration)
         # Tw(vt) r / Jw = b3 Tw0 tanh(vt / 0.1): the tanh factor from the terrain module.
         self._friction_rate = vehicle.friction_rate
         #: dH/di at zero slip (N), the traction curve's steepest slope (it is concave beyond).
@@ -116,7 +124,8 @@ def plant_rates(vt: Number, forces: Forces, drive: Number, holding: Any,
         backwards. None or False when no run brakes (skips the test).
     model : PlantModel
     """
-    dva = vehicle_acceleration(forces, model)
+    # The accelerometer's specific force less the slope's pull, which it does not feel.
+    dva = vehicle_acceleration(forces, model) - model.grade_acceleration
     dvt = drive - forces[2] - model.b2 * forces[0]
     if holding is not None and holding is not False:
         dvt = model.xp.where(holding & (vt <= 0.0) & (dvt < 0.0), 0.0, dvt)
@@ -262,7 +271,8 @@ def non_finite_state(time: float, va: float, vt: float) -> PlantDivergence:
 
 
 def vehicle_acceleration(forces: Forces, model: PlantModel) -> Number:
-    """``(H - R) / M`` (m/s^2): eq. 2, what the accelerometer feels."""
+    """``(H - R) / M`` (m/s^2): the specific force the accelerometer feels; on level ground
+    eq. 2's acceleration, on a slope that plus ``g sin(grade)``."""
     return (forces[0] - forces[1]) / model.mass
 
 

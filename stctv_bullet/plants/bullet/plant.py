@@ -183,6 +183,11 @@ class BulletPlant:
                                    else critical_slip_damping_time(self._scenario))
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
+        # The ground stays the plane z = 0; a grade tilts gravity instead, uphill along the
+        # initial heading: (-g sin(grade) h, -g cos(grade)).
+        along = GRAVITY * self._terrain.grade_sin
+        self._gravity = (-along * math.cos(self._heading), -along * math.sin(self._heading),
+                         -GRAVITY * self._terrain.grade_cos)
         self._airborne_steps_max = max(1, round(AIRBORNE_TIME_MAX / self._dt))
 
     # ---- world ------------------------------------------------------------------------
@@ -199,7 +204,7 @@ class BulletPlant:
             deterministicOverlappingPairs=1,
             physicsClientId=c,
         )
-        pb.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        pb.setGravity(*self._gravity, physicsClientId=c)
         self._plane = pb.loadURDF(
             str(Path(pybullet_data.getDataPath()) / "plane_implicit.urdf"), physicsClientId=c
         )
@@ -320,11 +325,17 @@ class BulletPlant:
         damping = self._layout.torsion_critical_damping
         run_dt, self._dt = self._dt, settle_dt
         pb.setPhysicsEngineParameter(fixedTimeStep=settle_dt, physicsClientId=c)
+        # On a slope the hull is held still along its heading meanwhile (a parked vehicle),
+        # or it would be rolling by t = 0; from t = 0 the snow's shear holds it, as on the
+        # paper's plant, from zero.
+        if self._terrain.grade_deg != 0.0:
+            self._held = (0.0, 0.0, 0.0)
         try:
             for _ in range(settle_steps):
                 self._step(0.0, 0.0, damping)
         finally:
             self._dt = run_dt
+            self._held = None
             pb.setPhysicsEngineParameter(fixedTimeStep=run_dt, physicsClientId=c)
         # One step at the run's own step: Bullet reports contact forces as the last step's
         # impulses over the current step, so the loads must come from a step of this size.
@@ -569,9 +580,9 @@ class BulletPlant:
         # Motion resistance: compaction and running gear on the hull at the centre of pressure
         # (ground level: no spin torque on the track, the right pitching moment), air drag at the
         # hull's centre of mass. Same terrain functions and rest smoothing as the analytic plant.
-        # The compaction term takes the vehicle's weight, as on the paper's plant, so its
-        # state-independent terms are computed once per run. The wheels' total load stays
-        # within 4 % of M g (pitch and heave); on both presets the sinkage is at the snow's
+        # The compaction term takes the ground's static load M g cos(grade), as on the paper's
+        # plant, so its state-independent terms are computed once per run. The wheels' total
+        # load stays within 4 % of it (pitch and heave); on both presets the sinkage is at the snow's
         # depth and Rc does not depend on the load at all; where it would (Rc ~ W^((n+1)/n))
         # by at most ~30 N, 0.1 % of the traction.
         ground, drag = self._resistance_model.resistance_parts(self._va_cm)
@@ -717,7 +728,8 @@ class BulletPlant:
     def _specific_force(self, ax: float, ay: float, az: float) -> float:
         """Specific force along the hull's x axis (m/s^2) for a point acceleration (m/s^2)."""
         m = self._rot
-        return ax * m[0] + ay * m[3] + (az + GRAVITY) * m[6]
+        gx, gy, gz = self._gravity
+        return (ax - gx) * m[0] + (ay - gy) * m[3] + (az - gz) * m[6]
 
     def _current_gear_error(self) -> float:
         """Worst gear-constraint angle error (rad at the sprocket) of the current state."""
