@@ -57,8 +57,8 @@ from .controller import (
     resolve_slip_target,
     traction_control_active,
 )
-from .estimators import ESTIMATORS, GroundSpeedFilter, estimate_state
-from .loop import RunInterrupted
+from .estimators import ESTIMATORS, GroundSpeedFilter, believed_terrain, estimate_state
+from .loop import RunInterrupted, rolled_back
 from .params import Scenario
 from .plants.analytic import (
     PlantModel,
@@ -69,6 +69,7 @@ from .plants.analytic import (
 )
 from .results import (
     COLUMN_UNITS,
+    ROLLBACK_SPEED,
     STOP_SPEED,
     SWEEP_TABLE_MARK,
     atomic_write_text,
@@ -499,6 +500,11 @@ class _Group:
         self.ideal = first.sensors.ideal
         self.vehicle = stack_params([s.vehicle for s in scenarios])
         self.terrain = stack_params([s.terrain for s in scenarios])
+        believed = [believed_terrain(s.controller, s.terrain) for s in scenarios]
+        # The controller's model of the ground, where it differs from the plant's (a run blind
+        # to its slope); None: the same.
+        self.believed_terrain = (None if all(b is s.terrain for b, s in zip(believed, scenarios))
+                                 else stack_params(believed))
         self.sensor_params = stack_params([s.sensors for s in scenarios], skip=("seed",))
         self.controller = stack_params([s.controller for s in scenarios],
                                        skip=("slip_target", "estimator"))
@@ -531,7 +537,14 @@ class _Group:
         ticks = self.ticks
         vehicle = self.vehicle
         plant = PlantModel(vehicle, self.terrain, xp=np)
-        terrain = plant.terrain  # the controller's model of the snow is the plant's (same params)
+        if self.believed_terrain is None:
+            # The controller's model of the ground is the plant's (same params).
+            terrain = plant.terrain
+            grade_acceleration = plant.grade_acceleration
+        else:
+            believed = PlantModel(vehicle, self.believed_terrain, xp=np)
+            terrain = believed.terrain
+            grade_acceleration = believed.grade_acceleration
         law = ControlLaw(self.controller, vehicle, terrain, self.driver_torque, self.slip_target,
                          period, boundary_layer=True, xp=np)
         actuator = Actuator(self.controller.torque_max, self.controller.torque_rate_max, period,
@@ -543,7 +556,7 @@ class _Group:
         noise = None
         # The estimator's filter runs with ideal sensors too (it estimates the offset).
         speed_filter = GroundSpeedFilter(sensors.speed_filter_time, period,
-                                         _as_lanes(self.initial.va, n))
+                                         _as_lanes(self.initial.va, n), grade_acceleration)
         if not self.ideal:
             encoder = Encoder(sensors.encoder_counts, sensors.encoder_min_window,
                               sensors.encoder_max_window, sensors.encoder_min_counts, period,
@@ -586,7 +599,8 @@ class _Group:
                         va_est = speed_filter.update(ground_speed, accel_meas)
                     # Controller and actuator.
                     est = estimate_state(va_est, omega, omega, accel_meas - speed_filter.offset,
-                                         radius, mass, terrain, self.use_model)
+                                         radius, mass, terrain, self.use_model,
+                                         grade_acceleration)
                     torque_law, s = control_torque(est, phi, law)
                     phi_row = phi
                     phi = advance_layer(phi, law)
@@ -622,6 +636,10 @@ class _Group:
                             stats.stop(stopped)
                             active &= ~stopped
                             all_active = False
+                    backwards = active & (va < -ROLLBACK_SPEED)
+                    if _any(backwards):
+                        self._end_rolled_back(backwards, active, t, va)
+                        all_active = False
                     if tick == ticks or not _any(active):
                         break
                     # The plant over one control period.
@@ -669,6 +687,11 @@ class _Group:
                            lambda lane: non_finite_command(time, float(va[lane]),
                                                            float(accel[lane]),
                                                            float(traction[lane])))
+
+    def _end_rolled_back(self, backwards: np.ndarray, active: np.ndarray, time: float,
+                         va: np.ndarray) -> None:
+        """End the runs rolling backwards (after their row), with the single run's message."""
+        self._end_diverged(backwards, active, lambda lane: rolled_back(time, float(va[lane])))
 
     def _end_diverged(self, bad: np.ndarray, active: np.ndarray,
                       error_of: Callable[[int], Exception]) -> None:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .estimators import Estimate, StateEstimator
+from .estimators import Estimate, StateEstimator, believed_terrain
 from .params import ControllerParams, Scenario, TerrainParams, VehicleParams
 from .plants.base import PlantDivergence
 from .sensors import Measurements
@@ -271,7 +271,8 @@ class StctvController:
         period = scenario.run.control_period
         self.slip_target = resolve_slip_target(p, v, scenario.terrain, scenario.driver.torque)
         self.estimator = StateEstimator(
-            p.estimator, scenario.sensors, v, scenario.terrain, period, scenario.initial.va
+            p.estimator, scenario.sensors, v, believed_terrain(p, scenario.terrain), period,
+            scenario.initial.va,
         )
         self._law = ControlLaw(p, v, self.estimator.terrain, scenario.driver.torque,
                                self.slip_target, period, boundary_layer)

@@ -5,13 +5,20 @@ sensor gives directly (STCTV section 3: "Traction H can be estimated from the ve
 acceleration or calculated with equation (7) in [1]"). Two estimators are offered:
 
 ``"acceleration"``
-    ``H = M a + R(va_meas)``, ``x1dot = a``, with ``a`` the accelerometer's reading less its
-    offset as :class:`GroundSpeedFilter` estimates it.
+    ``H = M a + R(va_meas)``, ``x1dot = a - g sin(grade)``, with ``a`` the accelerometer's
+    reading less its offset as :class:`GroundSpeedFilter` estimates it.
 ``"model"``
-    ``H = H(i_meas, M g)`` from the terrain model, ``x1dot = (H - R(va_meas)) / M``. Its
-    error grows as ``(dH/di) sigma_v / D`` when the speed ``D`` falls: with realistic sensors
-    it stalls a start from rest, and on the multibody it leaves out the shear's lag behind the
-    slip (:func:`estimator_caution`; README, "The estimator near rest").
+    ``H = H(i_meas, M g cos(grade))`` from the terrain model,
+    ``x1dot = (H - R(va_meas)) / M - g sin(grade)``. Its error grows as
+    ``(dH/di) sigma_v / D`` when the speed ``D`` falls: with realistic sensors it stalls a
+    start from rest, and on the multibody it leaves out the shear's lag behind the slip
+    (:func:`estimator_caution`; README, "The estimator near rest").
+
+The accelerometer reads the specific force ``(H - R) / M``, in which a slope's pull does not
+appear; the vehicle's acceleration is that less ``g sin(grade)``. The grade is the controller's
+model of the ground (:func:`believed_terrain`): the scenario's, as for the snow, or level ground
+with ``[controller] grade_known = false``, when the filter takes the slope's ``g sin(grade)``
+for accelerometer offset and H misses ``M g sin(grade)`` (README, "On a slope").
 
 The estimators are plain functions (:func:`filter_gains`, :func:`ground_speed_step`,
 :func:`estimate_state`) on floats (one run) or arrays (a batch of runs, where the method may
@@ -28,7 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from .params import Scenario, SensorParams, TerrainParams, VehicleParams
+from .params import (
+    GRAVITY,
+    ControllerParams,
+    Scenario,
+    SensorParams,
+    TerrainParams,
+    VehicleParams,
+)
 from .sensors import Measurements
 from .terrain import Number, TerrainModel, _any, _ops, per_element
 
@@ -68,6 +82,14 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
         return None
     return (f'[controller] estimator = "model": {"; ".join(reasons)} (estimator = '
             '"acceleration" does neither; README, "The estimator near rest")')
+
+
+def believed_terrain(controller: ControllerParams, terrain: TerrainParams) -> TerrainParams:
+    """The ground in the controller's model: the scenario's, or the same snow on level ground
+    when ``controller.grade_known`` is false."""
+    if controller.grade_known or terrain.grade_deg == 0.0:
+        return terrain
+    return replace(terrain, grade_deg=0.0)
 
 
 @dataclass(frozen=True)
@@ -123,11 +145,12 @@ def filter_gains(time_constant: Number, period: float, xp: Any) -> tuple[Number,
 def ground_speed_step(
     speed: Number, offset: Number, last_accel: Number | None, ground_speed: Number,
     accel: Number, gains: tuple[Number, Number], period: float, xp: Any,
+    grade_acceleration: Number = 0.0,
 ) -> tuple[Number, Number]:
     """One tick of the radar-accelerometer fusion: the new speed (m/s) and offset (m/s^2).
 
-    The accelerometer less its offset is integrated by the trapezoid rule from the last
-    reading; the radar's innovation ``e = radar - predicted`` (none when the radar reads NaN)
+    The accelerometer less the slope's ``g sin(grade)`` and less its offset is integrated by
+    the trapezoid rule from the last reading; the radar's innovation ``e = radar - predicted`` (none when the radar reads NaN)
     corrects the speed by ``k_v e`` and the offset by ``-k_o e``; the speed never goes below 0.
 
     Parameters
@@ -146,12 +169,14 @@ def ground_speed_step(
         Control period (s).
     xp : module or class
         numpy or the float namespace.
+    grade_acceleration : float or ndarray
+        ``g sin(grade)`` (m/s^2) of the controller's model of the ground; 0 on level ground.
     """
     speed_gain, offset_gain = gains
     if last_accel is None:
         predicted = speed
     else:
-        predicted = speed + (0.5 * (last_accel + accel) - offset) * period
+        predicted = speed + (0.5 * (last_accel + accel) - grade_acceleration - offset) * period
     innovation = ground_speed - predicted
     corrected = predicted + speed_gain * innovation
     new_offset = offset - offset_gain * innovation
@@ -171,8 +196,9 @@ class GroundSpeedFilter:
     and the offset by the gains of :func:`filter_gains`, which give the error a critically
     damped response of time constant tau (both discrete poles at ``exp(-T / tau)``).
 
-    The offset is what the accelerometer reads beyond the vehicle's acceleration: its bias, and
-    on a pitching hull ``g sin(pitch)``, which no model of the flat-ground plant foresees. Left
+    The offset is what the accelerometer reads beyond the vehicle's acceleration and the known
+    slope's ``g sin(grade)``: its bias, and on a pitching hull ``g sin(pitch)``, which no model
+    of the rigid plant foresees (and ``g sin(grade)`` too, were the slope not known). Left
     in, it biases the traction estimate ``H = M a + R`` and, through the law, the slip by
     ``offset (1 + b2 M / (1 + i_d)) / (lam va)``: 0.1 at 1 m/s for a 0.15 m/s^2 offset in braking.
     While the radar has no reading (its dead band at low speed) the accelerometer alone carries
@@ -188,12 +214,17 @@ class GroundSpeedFilter:
         Control period T (s).
     initial_speed : float or ndarray
         Speed at t = 0 (m/s), known from the scenario's start.
+    grade_acceleration : float or ndarray, optional
+        ``g sin(grade)`` (m/s^2) of the ground as the controller knows it: the share of the
+        reading that is the slope's, not the vehicle's acceleration nor an offset.
     """
 
-    def __init__(self, time_constant: Number, period: float, initial_speed: Number) -> None:
+    def __init__(self, time_constant: Number, period: float, initial_speed: Number,
+                 grade_acceleration: Number = 0.0) -> None:
         self._xp = _ops(time_constant, initial_speed)
         self._gains = filter_gains(time_constant, period, self._xp)
         self._period = period
+        self._grade_acceleration = grade_acceleration
         #: Estimated ground speed (m/s).
         self.speed = initial_speed
         #: Estimated accelerometer offset (m/s^2).
@@ -207,27 +238,27 @@ class GroundSpeedFilter:
             xp = self._xp = np  # a batch whose runs share the filter's parameters
         self.speed, self.offset = ground_speed_step(
             self.speed, self.offset, self._last_accel, ground_speed, accel, self._gains,
-            self._period, xp)
+            self._period, xp, self._grade_acceleration)
         self._last_accel = accel
         return self.speed
 
 
-def _from_accelerometer(accel: Number, resistance: Number,
-                        mass: Number) -> tuple[Number, Number]:
-    # "acceleration": x1dot = a_meas, H = M a_meas + R(va).
-    return accel, mass * accel + resistance
+def _from_accelerometer(accel: Number, resistance: Number, mass: Number,
+                        grade_acceleration: Number) -> tuple[Number, Number]:
+    # "acceleration": x1dot = a_meas - g sin(grade), H = M a_meas + R(va).
+    return accel - grade_acceleration, mass * accel + resistance
 
 
 def _from_terrain_model(slip: Number, resistance: Number, terrain: TerrainModel,
-                        mass: Number) -> tuple[Number, Number]:
-    # "model": H = H(i_meas, M g), x1dot = (H - R(va)) / M.
+                        mass: Number, grade_acceleration: Number) -> tuple[Number, Number]:
+    # "model": H = H(i_meas, M g cos(grade)), x1dot = (H - R(va)) / M - g sin(grade).
     traction = terrain.traction(slip)
-    return (traction - resistance) / mass, traction
+    return (traction - resistance) / mass - grade_acceleration, traction
 
 
 def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: Number,
                    radius: Number, mass: Number, terrain: TerrainModel,
-                   use_model: Any) -> Estimate:
+                   use_model: Any, grade_acceleration: Number = 0.0) -> Estimate:
     """The controller's estimate from the ground speed, the encoders and the accelerometer.
 
     Parameters
@@ -245,18 +276,22 @@ def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: N
         The controller's model of the snow under the vehicle.
     use_model : bool or ndarray of bool
         True for the ``"model"`` estimator, False for ``"acceleration"``; per run in a batch.
+    grade_acceleration : float or ndarray
+        ``g sin(grade)`` (m/s^2) of the controller's model of the ground; 0 on level ground.
     """
     vt = (omega_left + omega_right) * (0.5 * radius)
     abs_va = terrain.xp.abs(va)
     slip, denominator = terrain.slip_and_denominator(va, vt, abs_va)
     resistance = terrain.resistance(va, abs_va)
     if use_model is True:
-        x1dot, traction = _from_terrain_model(slip, resistance, terrain, mass)
+        x1dot, traction = _from_terrain_model(slip, resistance, terrain, mass,
+                                              grade_acceleration)
     elif use_model is False:
-        x1dot, traction = _from_accelerometer(accel, resistance, mass)
+        x1dot, traction = _from_accelerometer(accel, resistance, mass, grade_acceleration)
     else:  # a batch mixing both estimators: each run takes its own
-        x1dot_m, traction_m = _from_terrain_model(slip, resistance, terrain, mass)
-        x1dot_a, traction_a = _from_accelerometer(accel, resistance, mass)
+        x1dot_m, traction_m = _from_terrain_model(slip, resistance, terrain, mass,
+                                                  grade_acceleration)
+        x1dot_a, traction_a = _from_accelerometer(accel, resistance, mass, grade_acceleration)
         x1dot = np.where(use_model, x1dot_m, x1dot_a)
         traction = np.where(use_model, traction_m, traction_a)
     return Estimate(va=va, vt=vt, slip=slip, accel=x1dot, traction=traction,
@@ -274,7 +309,7 @@ class StateEstimator:
         With ``ideal = True`` the ground speed passes through unfiltered; the accelerometer's
         offset is estimated either way.
     vehicle, terrain :
-        The controller's model of the vehicle and the snow.
+        The controller's model of the vehicle and the ground (:func:`believed_terrain`).
     period : float
         Control period (s).
     initial_speed : float
@@ -296,10 +331,12 @@ class StateEstimator:
         self._radius = vehicle.r
         self._mass = vehicle.mass
         self._terrain = TerrainModel(vehicle, terrain)
+        self._grade_acceleration = GRAVITY * terrain.grade_sin
         # Ideal sensors read the radar exactly: the filter then only estimates the offset
         # (a pitching hull's gravity component is in an ideal accelerometer's reading too).
         self._ideal = sensors.ideal
-        self._filter = GroundSpeedFilter(sensors.speed_filter_time, period, initial_speed)
+        self._filter = GroundSpeedFilter(sensors.speed_filter_time, period, initial_speed,
+                                         self._grade_acceleration)
         #: The last tick's estimate, and its accelerometer reading less offset (m/s^2).
         self._last: Estimate | None = None
         self._last_accel_reading = 0.0
@@ -317,7 +354,8 @@ class StateEstimator:
             va = meas.ground_speed
         self._last_accel_reading = accel = meas.accel - f.offset
         self._last = estimate_state(va, meas.omega_left, meas.omega_right, accel, self._radius,
-                                    self._mass, self._terrain, self._use_model)
+                                    self._mass, self._terrain, self._use_model,
+                                    self._grade_acceleration)
         return self._last
 
     def side_estimates(self, meas: Measurements) -> tuple[Estimate, Estimate]:
@@ -336,6 +374,7 @@ class StateEstimator:
             raise RuntimeError("side_estimates() needs an update() first")
         left, right = (replace(estimate_state(common.va, omega, omega, self._last_accel_reading,
                                               self._radius, self._mass, self._terrain,
-                                              self._use_model), accel=common.accel)
+                                              self._use_model, self._grade_acceleration),
+                               accel=common.accel)
                        for omega in (meas.omega_left, meas.omega_right))
         return left, right

@@ -19,12 +19,21 @@ from .plants.base import Plant, PlantDivergence, PlantState
 from .results import (
     COLUMN_UNITS,
     PER_SIDE_COLUMN_UNITS,
+    ROLLBACK_SPEED,
     STOP_SPEED,
     Trajectory,
     summarize,
 )
 from .sensors import SensorSuite
 from .terrain import slip_ratio
+
+
+def rolled_back(time: float, va: float) -> PlantDivergence:
+    """The error a run ends with when the vehicle rolls backwards (``va`` m/s at ``time`` s)
+    faster than :data:`~stctv_bullet.results.ROLLBACK_SPEED`: beyond what the sensors, the
+    estimator and the law model (forward motion only)."""
+    return PlantDivergence(time, f"the vehicle rolled backwards (va = {va:.3g} m/s): the "
+                                 "sensors and the controller model forward motion only")
 
 
 class RunInterrupted(Exception):
@@ -173,6 +182,8 @@ def run_closed_loop(
             if braking and va <= STOP_SPEED:
                 result.status = "stopped"
                 break
+            if va < -ROLLBACK_SPEED:
+                raise rolled_back(t, va)
             if tick == ticks:
                 break
             state = plant.advance(torque_left, torque_right, steps)

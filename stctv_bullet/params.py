@@ -233,6 +233,11 @@ class ControllerParams:
     #: other gets less torque. False (the paper): one torque for both, from
     #: their mean speed. Only a plant whose tracks can differ (bullet) tells the two apart.
     per_side: bool = False
+    #: True: the estimator knows the ground's slope (``terrain.grade_deg``), as it knows the
+    #: snow, and takes g sin(grade) out of the accelerometer's reading for the acceleration.
+    #: False: it models level ground, as the paper does; on a slope its filter then takes
+    #: g sin(grade) for accelerometer offset, and H falls short by M g sin(grade).
+    grade_known: bool = True
 
 
 @dataclass(frozen=True)

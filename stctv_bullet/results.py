@@ -118,6 +118,11 @@ def settling_band(slip_target: Any) -> Any:
 #: A braking run has stopped once the true ground speed falls below this (m/s).
 STOP_SPEED = 0.05
 
+#: A run ends once the vehicle rolls backwards faster than this (m/s): the sensors, the
+#: estimator and the law model forward motion only. A slope too steep for the snow or for
+#: the torque does it; the start of a climb dips far less (5 mm/s on 10 %).
+ROLLBACK_SPEED = 0.1
+
 
 def format_number(x: float) -> str:
     """Shortest text that reads back as the same float: exact and deterministic.
