@@ -1,0 +1,327 @@
+"""A slope along the heading (``terrain.grade_deg``): both plants, the estimator, the batch.
+
+On a slope of angle theta the ground carries M g cos(theta) and the weight's share
+M g sin(theta) pulls the vehicle downhill (eq. 2 gains ``- g sin(theta)``); the accelerometer
+feels the specific force (H - R) / M, in which that pull does not appear.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import ROOT, shipped
+from test_analytic import energy_balance
+
+from stctv_bullet.batch import run_batch
+from stctv_bullet.estimators import GroundSpeedFilter, believed_terrain
+from stctv_bullet.loop import RunResult, run_closed_loop
+from stctv_bullet.params import GRAVITY, TERRAIN_PRESETS, Scenario, VehicleParams
+from stctv_bullet.plants.analytic import AnalyticPlant, PlantModel
+from stctv_bullet.results import ROLLBACK_SPEED
+from stctv_bullet.terrain import (
+    motion_resistance,
+    normal_load,
+    peak_slip,
+    tractive_force,
+)
+
+#: A 10 % grade (rise over run), the usual figure for a steep road: 5.71 deg.
+TEN_PERCENT = math.degrees(math.atan(0.1))
+
+
+def on_grade(scenario: Scenario, grade_deg: float, known: bool = True,
+             **run_fields: float) -> Scenario:
+    """The scenario on a slope, the controller knowing it or not, with other run fields."""
+    return replace(scenario, terrain=replace(scenario.terrain, grade_deg=grade_deg),
+                   controller=replace(scenario.controller, grade_known=known),
+                   run=replace(scenario.run, **run_fields))
+
+
+def analytic(scenario: Scenario) -> RunResult:
+    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+
+
+def test_level_ground_adds_exactly_nothing() -> None:
+    """Grade 0 is the paper's model bit for bit: no term, the weight as the normal load."""
+    v, snow = VehicleParams(), TERRAIN_PRESETS["frozen_snow"]
+    assert snow.grade_deg == 0.0
+    assert normal_load(v, snow) == v.weight
+    assert PlantModel(v, snow).grade_acceleration == 0.0
+    sloped = replace(snow, grade_deg=TEN_PERCENT)
+    assert normal_load(v, sloped) == pytest.approx(v.weight / math.sqrt(1.01), rel=1e-15)
+    assert PlantModel(v, sloped).grade_acceleration == pytest.approx(
+        GRAVITY * 0.1 / math.sqrt(1.01), rel=1e-15)
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT])
+def test_eq2_on_a_slope_from_the_columns(name: str, grade: float) -> None:
+    """M va' = H - R - M g sin(grade) over the rows, and the accelerometer's column is the
+    specific force (H - R) / M, without the slope's pull."""
+    scenario = on_grade(shipped(name, True), grade, duration=2.0)
+    cols = analytic(scenario).trajectory.as_dict()
+    mass = scenario.vehicle.mass
+    t, va, h, r, accel = (cols[k] for k in ("t", "va", "traction", "resistance", "accel"))
+    pull = mass * GRAVITY * math.sin(math.radians(grade))
+    after_start = t[:-1] > 0.02  # as on level ground (test_analytic): the traction's rise
+    lhs = mass * np.diff(va) / np.diff(t)
+    rhs = 0.5 * ((h - r)[1:] + (h - r)[:-1]) - pull
+    assert np.max(np.abs(lhs - rhs)[after_start]) < 2e-3 * np.max(np.abs(h))
+    np.testing.assert_allclose(accel, (h - r) / mass, rtol=1e-14, atol=1e-12)
+    # The pull matters here: without it the balance is off by all of it.
+    assert np.min(np.abs(lhs - rhs - pull)[after_start]) > 0.9 * abs(pull)
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow_no_tc"])
+@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT])
+def test_energy_balance_on_a_slope(name: str, grade: float) -> None:
+    """Work of the torques = change of kinetic and potential energy + losses (the potential
+    energy M g sin(grade) times the distance); within 1e-5, as on level ground (measured
+    3e-8 to 3.3e-7, the trapezoid rule on 1 ms rows against RK4's own steps)."""
+    scenario = on_grade(shipped(name, True), grade, duration=3.0)
+    cols = analytic(scenario).trajectory.as_dict()
+    work, balance = energy_balance(cols, scenario.vehicle)
+    potential = (scenario.vehicle.mass * GRAVITY * math.sin(math.radians(grade))
+                 * (cols["distance"][-1] - cols["distance"][0]))
+    assert work == pytest.approx(balance + potential, rel=1e-5)
+    assert abs(potential) > 1e-2 * abs(balance)  # the slope's share is not negligible
+
+
+def climbing_limit(scenario: Scenario, speed: float) -> float:
+    """The steepest grade (deg) the vehicle climbs at ``speed`` with its slip at the peak:
+    where H(i_peak, M g cos) - R(speed) = M g sin, by bisection on the terrain law."""
+    v = scenario.vehicle
+    peak = peak_slip(v, scenario.terrain)
+
+    def surplus(grade: float) -> float:
+        ground = replace(scenario.terrain, grade_deg=grade)
+        return (tractive_force(peak, normal_load(v, ground), v, ground)
+                - motion_resistance(speed, v, ground) - v.weight * math.sin(math.radians(grade)))
+
+    low, high = 0.0, 30.0
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if surplus(middle) > 0.0 else (low, middle)
+    return 0.5 * (low + high)
+
+
+def test_the_climbing_limit_of_the_peak_slip() -> None:
+    """Holding the traction peak, the vehicle climbs 1 deg below the closed form's limit at
+    1 m/s and rolls back 1 deg beyond the limit with no resistance at all (at rest the
+    resistance fades out, so between the two the vehicle crawls); its acceleration is the
+    closed form's (H - R) / M - g sin(grade)."""
+    base = shipped("accel_frozen_snow", True)
+    base = replace(base, controller=replace(base.controller, slip_target="peak"),
+                   initial=replace(base.initial, va=1.0, vt=1.25))
+    moving, at_rest = climbing_limit(base, 1.0), climbing_limit(base, 0.0)
+    # peak traction 0.31 M g on the paper's snow; 3.1 kN of resistance at 1 m/s
+    assert 16.0 < moving < at_rest < 18.0
+    below = analytic(on_grade(base, moving - 1.0, duration=4.0))
+    above = analytic(on_grade(base, at_rest + 1.0, duration=4.0))
+    assert below.status == "completed"
+    assert below.summary()["final_speed"] > 1.5
+    assert above.status == "diverged" and "rolled backwards" in above.reason
+    assert above.trajectory.column("va")[-1] < -ROLLBACK_SPEED
+    for result, grade in ((below, moving - 1.0), (above, at_rest + 1.0)):
+        cols = result.trajectory.as_dict()
+        window = (cols["t"] > 0.3) & (cols["va"] > 0.5)  # held at the peak, rolling forward
+        assert window.sum() > 100
+        ground = replace(base.terrain, grade_deg=grade)
+        v = base.vehicle
+        expected = ((tractive_force(peak_slip(v, ground), normal_load(v, ground), v, ground)
+                     - motion_resistance(cols["va"][window], v, ground)) / v.mass
+                    - GRAVITY * math.sin(math.radians(grade)))
+        measured = np.gradient(cols["va"], cols["t"])[window]
+        # measured 5e-5 and 1.7e-4 m/s^2 (the slip a hair off the peak, the central
+        # difference), against the 0.17 m/s^2 a degree of slope makes
+        assert np.max(np.abs(measured - expected)) < 5e-4
+
+
+def test_the_filter_takes_an_unknown_slope_for_accelerometer_offset() -> None:
+    """Blind to a 10 % downhill, the estimator's filter takes g sin(grade) for offset and H
+    falls short by M g sin(grade) (over by 11 kN downhill); knowing it, H is right."""
+    base = on_grade(shipped("accel_frozen_snow", False), -TEN_PERCENT, duration=5.0)
+    pull = base.vehicle.mass * GRAVITY * math.sin(math.radians(-TEN_PERCENT))
+    errors = {}
+    for known in (True, False):
+        cols = analytic(on_grade(base, -TEN_PERCENT, known)).trajectory.as_dict()
+        late = cols["t"] > 1.0  # the filter's offset has settled (0.5 s)
+        errors[known] = float(np.mean(cols["traction_est"][late] - cols["traction"][late]))
+    # The offset of the accelerometer itself (0.02 m/s^2, 227 N of H) stays in both.
+    bias = base.vehicle.mass * base.sensors.accel_bias
+    assert abs(errors[True]) < bias
+    assert errors[False] == pytest.approx(-pull, abs=bias)
+
+
+def test_the_filter_on_a_known_slope_reads_the_offset_alone() -> None:
+    """Still on a slope, an accelerometer reads g sin(grade) plus its bias; the filter knowing
+    the slope keeps its offset at the bias, one blind to it drifts to the whole reading."""
+    period, grade_acc, bias = 1e-3, GRAVITY * 0.1, 0.02
+    for known, offset in ((True, bias), (False, bias + grade_acc)):
+        f = GroundSpeedFilter(0.1, period, 0.0, grade_acc if known else 0.0)
+        for _ in range(5000):
+            f.update(0.0, grade_acc + bias)
+        assert f.offset == pytest.approx(offset, rel=1e-9)
+
+
+def test_an_unknown_slope_stalls_the_climb_and_the_run_ends_rolling_back() -> None:
+    """Blind to a 10 % uphill the law, short of 11 kN of H, cuts the torque and the vehicle
+    rolls back; knowing it, the vehicle climbs with the slip on its target."""
+    base = shipped("accel_frozen_snow", False)
+    blind = analytic(on_grade(base, TEN_PERCENT, known=False))
+    assert blind.status == "diverged"
+    assert "rolled backwards" in blind.reason and "forward motion only" in blind.reason
+    va = blind.trajectory.column("va")
+    assert va[-1] < -ROLLBACK_SPEED <= va[-2]  # it ends at the first row past the speed
+    assert blind.trajectory.column("t")[-1] < 2.0
+    known = analytic(on_grade(base, TEN_PERCENT))
+    summary = known.summary()
+    assert known.status == "completed"
+    assert summary["final_slip"] == pytest.approx(0.2, abs=0.004)
+    # 5 s at 0.976 m/s^2 less than on level ground (13.82 m/s)
+    assert summary["final_speed"] == pytest.approx(13.82 - 5 * GRAVITY * 0.1 / math.sqrt(1.01),
+                                                   rel=0.03)
+
+
+def test_an_unknown_downhill_makes_anti_lock_worse_than_locked_tracks() -> None:
+    """On a 10 % downhill the anti-lock law that knows the slope stops first; blind to it, H
+    is 11 kN too high, the law releases the brake and the vehicle does not stop in 8 s, where
+    locked tracks would have."""
+    brake, locked = shipped("brake_frozen_snow", False), shipped("brake_frozen_snow_no_tc", False)
+    known = analytic(on_grade(brake, -TEN_PERCENT)).summary()
+    blind = analytic(on_grade(brake, -TEN_PERCENT, known=False)).summary()
+    lock = analytic(on_grade(locked, -TEN_PERCENT)).summary()
+    assert known["status"] == lock["status"] == "stopped"
+    assert blind["status"] == "completed" and blind["final_speed"] > 1.0
+    assert known["stop_distance"] < 0.9 * lock["stop_distance"]
+    # The closed form of a held slip: v0^2 / (2 a), a = (|H(i_d)| + R) / M - g sin(grade)
+    # with R at a mean speed; a falls from 3.41 to 2.43 m/s^2 (level: 33.0 m).
+    level = analytic(brake).summary()["stop_distance"]
+    uphill = analytic(on_grade(brake, TEN_PERCENT)).summary()["stop_distance"]
+    a_level = 15.0 ** 2 / (2 * level)
+    pull = GRAVITY * 0.1 / math.sqrt(1.01)
+    assert known["stop_distance"] == pytest.approx(15.0 ** 2 / (2 * (a_level - pull)), rel=0.02)
+    assert uphill == pytest.approx(15.0 ** 2 / (2 * (a_level + pull)), rel=0.02)
+
+
+def test_believed_terrain() -> None:
+    snow = replace(TERRAIN_PRESETS["frozen_snow"], grade_deg=3.0)
+    knows, blind = shipped("accel_frozen_snow").controller, None
+    blind = replace(knows, grade_known=False)
+    assert believed_terrain(knows, snow) is snow
+    assert believed_terrain(blind, snow) == replace(snow, grade_deg=0.0)
+    level = TERRAIN_PRESETS["frozen_snow"]
+    assert believed_terrain(blind, level) is level
+
+
+def test_a_batch_on_slopes_is_its_single_runs() -> None:
+    """Lanes on both slopes, blind and not, one rolling back: each bit for bit its run alone."""
+    accel, brake = shipped("accel_frozen_snow", False), shipped("brake_frozen_snow", False)
+    runs = [on_grade(accel, TEN_PERCENT, duration=1.5),
+            on_grade(accel, TEN_PERCENT, known=False, duration=1.5),  # rolls back at 1.0 s
+            on_grade(accel, -TEN_PERCENT, known=False, duration=1.5),
+            on_grade(brake, -TEN_PERCENT, duration=1.5),
+            on_grade(shipped("accel_frozen_snow", True), -3.0, duration=1.5),
+            replace(accel, run=replace(accel.run, duration=1.5))]
+    result = run_batch(runs, trajectories=True)
+    assert result.status[1] == "diverged"
+    for lane, scenario in enumerate(runs):
+        alone = analytic(scenario)
+        assert result.summaries[lane] == alone.summary(), lane
+        for name, column in alone.trajectory.as_dict().items():
+            np.testing.assert_array_equal(result.trajectory(lane)[name], column, err_msg=name)
+
+
+def test_a_grade_beyond_the_range_is_refused_in_one_line() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "stctv_bullet", "run", "--engine", "analytic",
+         "--set", "terrain.grade_deg=35", "--out", str(ROOT / "results" / "never")],
+        capture_output=True, text=True, cwd=ROOT, check=False)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "terrain.grade_deg" in lines[0] and "<= 30 deg" in lines[0]
+    assert not (ROOT / "results" / "never").exists()
+
+
+# ---- the multibody on a slope ----------------------------------------------------------------
+
+
+@pytest.mark.bullet
+@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT, 15.0])
+def test_the_multibody_settles_parked_on_a_slope(grade: float) -> None:
+    """Gravity tilted along a 30-deg heading: the wheels carry M g cos(grade) (measured within
+    4e-5 at 10 %, 2.8e-4 at 15 deg; the hull is held still along its heading while it settles)
+    and the still accelerometer
+    reads the specific force g sin(grade + pitch); then, free, the vehicle rolls downhill."""
+    from stctv_bullet.plants.bullet import BulletPlant
+
+    scenario = on_grade(shipped("accel_frozen_snow", True), grade)
+    plant = BulletPlant(scenario, heading_deg=30.0)
+    try:
+        state = plant.reset()
+        weight = scenario.vehicle.weight * math.cos(math.radians(grade))
+        assert sum(plant.wheel_loads()) == pytest.approx(weight, rel=5e-4)
+        assert state.va == 0.0
+        pitch = state.extra["pitch"]
+        assert abs(pitch) < 1e-4  # held at its centre of mass: no moment to pitch it
+        assert state.accel == pytest.approx(GRAVITY * math.sin(math.radians(grade) + pitch),
+                                            rel=1e-12)
+        rolled = plant.advance(0.0, 0.0, 50)
+        assert rolled.va * grade < 0.0 and abs(rolled.va) > 0.01
+    finally:
+        plant.close()
+
+
+@pytest.mark.bullet
+@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT], ids=["uphill", "downhill"])
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_the_engines_agree_on_a_slope_but_for_the_load_transfer(name: str, grade: float) -> None:
+    """Ideal sensors, each wheel's piece carrying its own load: the engines differ by what the
+    quasi-static load transfer predicts (measured 6.6, 3.2, 4.0, 6.6 % against estimates of
+    6.7, 3.2, 3.1, 5.5 %: uphill a drive's net force is smaller, so the same traction change
+    is more of it); the slope's pull is the same on both, and the split closes as on level
+    ground: everything but the load transfer within 1.02 %, the residual within 0.004."""
+    from test_compare import RUNNING_GEAR_MOMENTUM, headline
+
+    from stctv_bullet.compare import compare_metrics
+    from stctv_bullet.runner import run_scenario
+
+    scenario = on_grade(shipped(name, True), grade)
+    reference, bullet = analytic(scenario), run_scenario(scenario, "bullet")
+    assert bullet.status == reference.status
+    m = compare_metrics(reference, bullet)
+    estimate = m["load_transfer_estimate"]["expected_relative_diff"]
+    measured = m["metrics"][headline(name)]["relative_diff"]
+    assert measured == pytest.approx(estimate, abs=0.015)
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.005  # measured 0.0009-0.0029
+    breakdown = m["difference_breakdown"]
+    relative = breakdown["relative"]
+    assert abs(relative["measured"] - relative["terms"]["load_transfer"]) <= 0.0125
+    bound = RUNNING_GEAR_MOMENTUM / scenario.vehicle.mass
+    if headline(name) == "stop_distance":
+        bound *= breakdown["common_time"]
+    assert abs(breakdown["residual"]) <= bound
+
+
+@pytest.mark.bullet
+@pytest.mark.slow
+@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT], ids=["uphill", "downhill"])
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_the_engines_agree_on_a_slope_on_uniform_pressure(name: str, grade: float) -> None:
+    """With the paper's uniform pressure the multibody on a slope is the two-state model:
+    measured within 0.76 % (final speed, stopping distance) and 0.0036 of slip."""
+    from test_compare import headline
+
+    from stctv_bullet.compare import compare_metrics
+    from stctv_bullet.runner import run_scenario
+
+    scenario = on_grade(shipped(name, True), grade)
+    scenario = replace(scenario, bullet=replace(scenario.bullet, contact_pressure="uniform"))
+    m = compare_metrics(analytic(scenario), run_scenario(scenario, "bullet"))
+    assert abs(m["metrics"][headline(name)]["relative_diff"]) <= 0.01
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.005
