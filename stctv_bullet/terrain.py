@@ -905,6 +905,37 @@ def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
     return min(0.5 * (lo + hi) * terrain.kw / vehicle.track_length, 1.0)
 
 
+def steepest_grade(vehicle: VehicleParams, terrain: TerrainParams, speed: float,
+                   slip: float | None = None) -> float:
+    """The steepest slope (deg) on which the traction at ``slip`` (the peak by default) still
+    outpulls the weight's share along it and the resistance at ``speed`` (m/s):
+    ``H(i, M g cos) - R(speed) = M g sin``, by bisection (the left side falls and the right
+    rises with the grade). 0 where even level ground is too much.
+
+    ``terrain.grade_deg`` is ignored. At rest the resistance fades out (``tanh(v / 0.1)``), so
+    ``speed = 0`` gives the steepest slope a vehicle can hold, crawling.
+    """
+    if slip is None:
+        slip = peak_slip(vehicle, terrain)
+
+    def surplus(grade: float) -> float:
+        ground = dataclasses.replace(terrain, grade_deg=grade)
+        return (tractive_force(slip, normal_load(vehicle, ground), vehicle, ground)
+                - motion_resistance(speed, vehicle, ground)
+                - vehicle.weight * ground.grade_sin)
+
+    low, high = 0.0, 90.0
+    if surplus(low) <= 0.0:
+        return 0.0
+    for _ in range(60):  # 90 deg / 2^60: below a float's resolution of the result
+        middle = 0.5 * (low + high)
+        if surplus(middle) > 0.0:
+            low = middle
+        else:
+            high = middle
+    return 0.5 * (low + high)
+
+
 def normal_load(vehicle: VehicleParams, terrain: TerrainParams) -> Number:
     """Load the ground carries under both tracks (N): ``M g cos(grade)``, the weight on level
     ground (``terrain.grade_deg`` = 0, the paper's case)."""

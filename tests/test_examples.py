@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -67,3 +68,25 @@ def test_what_if_terrain_compares_both_engines() -> None:
     assert ("accel_half_cohesion: analytic (completed) and bullet (completed); difference: "
             "bullet against analytic") in out
     assert "final speed difference by the force it comes from (measured): load transfer" in out
+
+
+def test_climb_grades_knows_the_slope_or_rolls_back() -> None:
+    """Knowing the grade, the vehicle climbs every grade of the quick grid up to 12 deg, ever
+    slower, and none beyond the closed form's 16.2 deg; blind to it, it rolls back from 4 deg
+    on (measured 1.43, 0.80 and 1.28 s), for H falls short by M g sin(grade)."""
+    out = run_example("climb_grades.py")
+    lines = out.splitlines()
+    assert lines[0].split()[0] == "grade"
+    known, blind = {}, {}
+    for line in lines[1:7]:
+        # right-aligned columns: at least two spaces between them, one within a cell
+        grade, known_cell, blind_cell = re.split(r"\s{2,}", line.strip())
+        known[float(grade)], blind[float(grade)] = known_cell, blind_cell
+    assert list(known) == [0.0, 4.0, 8.0, 12.0, 16.0, 20.0]
+    climbed = [float(known[g]) for g in (0.0, 4.0, 8.0, 12.0)]
+    assert climbed == sorted(climbed, reverse=True) and climbed[-1] > 1.0
+    assert known[0.0] == blind[0.0]  # on level ground the two are one run
+    for grade in (4.0, 8.0, 12.0, 20.0):
+        assert blind[grade].startswith("rolls back"), grade
+    assert known[20.0].startswith("rolls back")
+    assert "climbs up to 16.2 deg at 1 m/s" in lines[7]

@@ -27,6 +27,7 @@ from stctv_bullet.terrain import (
     motion_resistance,
     normal_load,
     peak_slip,
+    steepest_grade,
     tractive_force,
 )
 
@@ -92,24 +93,6 @@ def test_energy_balance_on_a_slope(name: str, grade: float) -> None:
     assert abs(potential) > 1e-2 * abs(balance)  # the slope's share is not negligible
 
 
-def climbing_limit(scenario: Scenario, speed: float) -> float:
-    """The steepest grade (deg) the vehicle climbs at ``speed`` with its slip at the peak:
-    where H(i_peak, M g cos) - R(speed) = M g sin, by bisection on the terrain law."""
-    v = scenario.vehicle
-    peak = peak_slip(v, scenario.terrain)
-
-    def surplus(grade: float) -> float:
-        ground = replace(scenario.terrain, grade_deg=grade)
-        return (tractive_force(peak, normal_load(v, ground), v, ground)
-                - motion_resistance(speed, v, ground) - v.weight * math.sin(math.radians(grade)))
-
-    low, high = 0.0, 30.0
-    for _ in range(60):
-        middle = 0.5 * (low + high)
-        low, high = (middle, high) if surplus(middle) > 0.0 else (low, middle)
-    return 0.5 * (low + high)
-
-
 def test_the_climbing_limit_of_the_peak_slip() -> None:
     """Holding the traction peak, the vehicle climbs 1 deg below the closed form's limit at
     1 m/s and rolls back 1 deg beyond the limit with no resistance at all (at rest the
@@ -118,7 +101,14 @@ def test_the_climbing_limit_of_the_peak_slip() -> None:
     base = shipped("accel_frozen_snow", True)
     base = replace(base, controller=replace(base.controller, slip_target="peak"),
                    initial=replace(base.initial, va=1.0, vt=1.25))
-    moving, at_rest = climbing_limit(base, 1.0), climbing_limit(base, 0.0)
+    moving = steepest_grade(base.vehicle, base.terrain, speed=1.0)
+    at_rest = steepest_grade(base.vehicle, base.terrain, speed=0.0)
+    for grade, speed in ((moving, 1.0), (at_rest, 0.0)):  # the balance it solves
+        ground = replace(base.terrain, grade_deg=grade)
+        v = base.vehicle
+        pull = (tractive_force(peak_slip(v, ground), normal_load(v, ground), v, ground)
+                - motion_resistance(speed, v, ground))
+        assert pull == pytest.approx(v.weight * math.sin(math.radians(grade)), rel=1e-12)
     # peak traction 0.31 M g on the paper's snow; 3.1 kN of resistance at 1 m/s
     assert 16.0 < moving < at_rest < 18.0
     below = analytic(on_grade(base, moving - 1.0, duration=4.0))
