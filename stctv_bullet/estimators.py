@@ -17,8 +17,10 @@ acceleration or calculated with equation (7) in [1]"). Two estimators are offere
 The accelerometer reads the specific force ``(H - R) / M``, in which a slope's pull does not
 appear; the vehicle's acceleration is that less ``g sin(grade)``. The grade is the controller's
 model of the ground (:func:`believed_terrain`): the scenario's, as for the snow, or level ground
-with ``[controller] grade_known = false``, when the filter takes the slope's ``g sin(grade)``
-for accelerometer offset and H misses ``M g sin(grade)`` (README, "On a slope").
+with ``[controller] grade_known = false``. Blind to a slope, the ``"acceleration"`` estimate's
+filter takes ``g sin(grade)`` for accelerometer offset and its H misses ``M g sin(grade)``; the
+``"model"`` estimate's H is right but for ``cos(grade)`` and its x1dot misses ``g sin(grade)``
+(README, "On a slope").
 
 The estimators are plain functions (:func:`filter_gains`, :func:`ground_speed_step`,
 :func:`estimate_state`) on floats (one run) or arrays (a batch of runs, where the method may

@@ -32,8 +32,9 @@ def rolled_back(time: float, va: float) -> PlantDivergence:
     """The error a run ends with when the vehicle rolls backwards (``va`` m/s at ``time`` s)
     faster than :data:`~stctv_bullet.results.ROLLBACK_SPEED`: beyond what the sensors, the
     estimator and the law model (forward motion only)."""
-    return PlantDivergence(time, f"the vehicle rolled backwards (va = {va:.3g} m/s): the "
-                                 "sensors and the controller model forward motion only")
+    return PlantDivergence(time, f"the vehicle rolled backwards (va = {va:.4g} m/s, past "
+                                 f"-{ROLLBACK_SPEED:g} m/s): the sensors and the controller "
+                                 "model forward motion only")
 
 
 class RunInterrupted(Exception):

@@ -235,8 +235,10 @@ class ControllerParams:
     per_side: bool = False
     #: True: the estimator knows the ground's slope (``terrain.grade_deg``), as it knows the
     #: snow, and takes g sin(grade) out of the accelerometer's reading for the acceleration.
-    #: False: it models level ground, as the paper does; on a slope its filter then takes
-    #: g sin(grade) for accelerometer offset, and H falls short by M g sin(grade).
+    #: False: it models level ground, as the paper does. On a slope the "acceleration"
+    #: estimate's filter then takes g sin(grade) for accelerometer offset and its H falls short
+    #: by M g sin(grade); the "model" estimate's H stays right (but for cos(grade)) and its
+    #: acceleration misses g sin(grade).
     grade_known: bool = True
 
 

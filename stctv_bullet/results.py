@@ -120,7 +120,10 @@ STOP_SPEED = 0.05
 
 #: A run ends once the vehicle rolls backwards faster than this (m/s): the sensors, the
 #: estimator and the law model forward motion only. A slope too steep for the snow or for
-#: the torque does it; the start of a climb dips far less (5 mm/s on 10 %).
+#: the torque does it. The shipped start (5 800 N m at t = 0) dips 2.7 mm/s back on a 10 %
+#: grade, 27 mm/s at 15 deg (the multibody, whose shear builds over its relaxation length;
+#: the analytic plant less); from zero torque the multibody dips 31 mm/s at 10 % and passes
+#: this at 15 deg (README, "On a slope").
 ROLLBACK_SPEED = 0.1
 
 

@@ -183,6 +183,7 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "reason": result.reason,
         "vehicle": scenario.vehicle_preset,
         "terrain": scenario.terrain_preset,
+        "grade_deg": scenario.terrain.grade_deg,
         "sensors": "ideal" if scenario.sensors.ideal else f"realistic, seed {scenario.sensors.seed}",
         "traction_control": scenario.controller.enabled,
         "metrics": {k: v for k, v in metrics.items() if k in METRIC_UNITS},

@@ -73,9 +73,8 @@ def test_eq2_on_a_slope_from_the_columns(name: str, grade: float) -> None:
     lhs = mass * np.diff(va) / np.diff(t)
     rhs = 0.5 * ((h - r)[1:] + (h - r)[:-1]) - pull
     assert np.max(np.abs(lhs - rhs)[after_start]) < 2e-3 * np.max(np.abs(h))
+    # The column stays the specific force (a guard: it is computed as that).
     np.testing.assert_allclose(accel, (h - r) / mass, rtol=1e-14, atol=1e-12)
-    # The pull matters here: without it the balance is off by all of it.
-    assert np.min(np.abs(lhs - rhs - pull)[after_start]) > 0.9 * abs(pull)
 
 
 @pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow_no_tc"])
@@ -168,14 +167,45 @@ def test_an_unknown_slope_stalls_the_climb_and_the_run_ends_rolling_back() -> No
     assert "rolled backwards" in blind.reason and "forward motion only" in blind.reason
     va = blind.trajectory.column("va")
     assert va[-1] < -ROLLBACK_SPEED <= va[-2]  # it ends at the first row past the speed
+    assert f"(va = {va[-1]:.4g} m/s, past -0.1 m/s)" in blind.reason
     assert blind.trajectory.column("t")[-1] < 2.0
     known = analytic(on_grade(base, TEN_PERCENT))
     summary = known.summary()
     assert known.status == "completed"
     assert summary["final_slip"] == pytest.approx(0.2, abs=0.004)
-    # 5 s at 0.976 m/s^2 less than on level ground (13.82 m/s)
-    assert summary["final_speed"] == pytest.approx(13.82 - 5 * GRAVITY * 0.1 / math.sqrt(1.01),
-                                                   rel=0.03)
+    # Held at the target, the acceleration is eq. 2's closed form (H(i_d, M g cos) - R(va))
+    # / M - g sin(grade): measured rms 5.3e-5 m/s^2 after 1.5 s (the target at the traction
+    # peak, where the slip's ripple hardly moves H), against the 0.976 m/s^2 of the slope.
+    cols = known.trajectory.as_dict()
+    v, ground = known.scenario.vehicle, known.scenario.terrain
+    late = cols["t"] > 1.5
+    expected = ((tractive_force(0.2, normal_load(v, ground), v, ground)
+                 - motion_resistance(cols["va"], v, ground)) / v.mass
+                - GRAVITY * math.sin(math.radians(TEN_PERCENT)))
+    error = (np.gradient(cols["va"], cols["t"]) - expected)[late]
+    assert np.sqrt(np.mean(error ** 2)) < 2e-4
+
+
+def test_a_hill_start_needs_the_torque_that_holds_the_vehicle() -> None:
+    """From zero torque at rest on a 10 % grade, with ideal sensors, the law sees the vehicle
+    falling back at g sin(grade), asks for a negative torque the drive cannot give, and the
+    vehicle rolls back past 0.1 m/s (at 0.149 s); from 1 000 N m a sprocket (the hold is
+    M g sin(grade) r / 2 = 1 356 N m) it climbs. Realistic sensors hide the roll-back in the
+    radar's dead band: the same start climbs, 6 mm/s back at worst."""
+    base = on_grade(shipped("accel_frozen_snow", True), TEN_PERCENT, duration=1.0)
+    hold = (base.vehicle.mass * GRAVITY * math.sin(math.radians(TEN_PERCENT))
+            * base.vehicle.r / 2)
+    assert hold == pytest.approx(1356.0, abs=1.0)
+    outcome = {}
+    for ideal in (True, False):
+        for torque in (0.0, 1000.0):
+            scenario = replace(base, initial=replace(base.initial, torque=torque),
+                               sensors=replace(base.sensors, ideal=ideal))
+            result = analytic(scenario)
+            outcome[ideal, torque] = (result.status, float(result.trajectory.column("va").min()))
+    assert outcome[True, 0.0][0] == "diverged"
+    assert outcome[True, 1000.0] [0] == outcome[False, 0.0][0] == "completed"
+    assert -0.01 < outcome[False, 0.0][1] < 0.0
 
 
 def test_an_unknown_downhill_makes_anti_lock_worse_than_locked_tracks() -> None:
@@ -189,14 +219,52 @@ def test_an_unknown_downhill_makes_anti_lock_worse_than_locked_tracks() -> None:
     assert known["status"] == lock["status"] == "stopped"
     assert blind["status"] == "completed" and blind["final_speed"] > 1.0
     assert known["stop_distance"] < 0.9 * lock["stop_distance"]
-    # The closed form of a held slip: v0^2 / (2 a), a = (|H(i_d)| + R) / M - g sin(grade)
-    # with R at a mean speed; a falls from 3.41 to 2.43 m/s^2 (level: 33.0 m).
-    level = analytic(brake).summary()["stop_distance"]
-    uphill = analytic(on_grade(brake, TEN_PERCENT)).summary()["stop_distance"]
-    a_level = 15.0 ** 2 / (2 * level)
-    pull = GRAVITY * 0.1 / math.sqrt(1.01)
-    assert known["stop_distance"] == pytest.approx(15.0 ** 2 / (2 * (a_level - pull)), rel=0.02)
-    assert uphill == pytest.approx(15.0 ** 2 / (2 * (a_level + pull)), rel=0.02)
+
+
+@pytest.mark.parametrize("grade", [TEN_PERCENT, 0.0, -TEN_PERCENT])
+def test_a_held_braking_slip_stops_as_its_closed_form(grade: float) -> None:
+    """Once the anti-lock law holds i_d (ideal sensors), the distance down to 0.5 m/s is the
+    closed form's int v dv / a(v), a = (|H(i_d, M g cos)| + R(v)) / M + g sin(grade): 19.65,
+    26.68 and 39.54 m up, level and down, run within 1.4e-5 to 1.5e-5 of it. The brake's ramp
+    from 0 N m at its rate limit before it (0.43 s) and the lock below 0.5 m/s after are the
+    rest of the stop."""
+    scenario = on_grade(shipped("brake_frozen_snow", True), grade)
+    cols = analytic(scenario).trajectory.as_dict()
+    v, ground = scenario.vehicle, scenario.terrain
+    held = int(np.argmax(cols["slip"] <= -0.19))
+    released = int(np.argmax(cols["va"] <= scenario.controller.brake_release_speed))
+    speeds = np.linspace(cols["va"][released], cols["va"][held], 20_001)
+    deceleration = ((abs(tractive_force(-0.2, normal_load(v, ground), v, ground))
+                     + motion_resistance(speeds, v, ground)) / v.mass
+                    + GRAVITY * math.sin(math.radians(grade)))
+    closed_form = float(np.trapezoid(speeds / deceleration, speeds))
+    ran = cols["distance"][released] - cols["distance"][held]
+    assert ran == pytest.approx(closed_form, rel=1e-4)
+
+
+def test_the_model_estimate_blind_to_a_slope_misses_the_acceleration_not_h() -> None:
+    """With estimator = "model" a blind estimator's H is the terrain law's, right but for
+    cos(grade) (measured 162 N on a 10 % downhill), and its acceleration misses g sin(grade)
+    (-0.962 m/s^2); knowing the grade, both are right (0.3 N, 2e-5 m/s^2)."""
+    base = shipped("accel_frozen_snow", False)
+    base = replace(base, controller=replace(base.controller, estimator="model"),
+                   initial=replace(base.initial, va=2.0, vt=2.0))  # the model estimate's start
+    pull = GRAVITY * math.sin(math.radians(-TEN_PERCENT))
+    for known in (True, False):
+        cols = analytic(on_grade(base, -TEN_PERCENT, known)).trajectory.as_dict()
+        late = cols["t"] > 1.0
+        traction_error = np.mean((cols["traction_est"] - cols["traction"])[late])
+        accel_error = np.mean((cols["accel_est"] - np.gradient(cols["va"], cols["t"]))[late])
+        if known:
+            assert abs(traction_error) < 5.0
+            assert abs(accel_error) < 1e-3
+        else:
+            # The friction part of H at the weight W instead of W cos: W (1 - cos) tan(phi)
+            # = 198 N at most (times the mean shear fraction, below 1).
+            assert 0.0 < traction_error < 200.0
+            # x1dot = (H_est - R) / M: the specific force, g sin(grade) off the acceleration
+            assert accel_error == pytest.approx(pull + traction_error / base.vehicle.mass,
+                                                rel=1e-2)
 
 
 def test_believed_terrain() -> None:

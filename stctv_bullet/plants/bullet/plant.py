@@ -25,7 +25,9 @@ Test rigs (:meth:`BulletPlant.suspend_in_air`, :meth:`BulletPlant.hold_speeds`) 
 
 Before t = 0 the vehicle settles on its suspension for ``scenario.bullet.settle_time`` with
 critically damped torsion bars and no drive, starting from the design ride pose (which is the
-static equilibrium by construction of the preload); then the initial speeds are set.
+static equilibrium on level ground by construction of the preload; on a slope the wheels
+carry M g cos(grade), and the settling takes up the difference, with the hull held still
+along its heading); then the initial speeds are set.
 """
 
 from __future__ import annotations
@@ -325,9 +327,10 @@ class BulletPlant:
         damping = self._layout.torsion_critical_damping
         run_dt, self._dt = self._dt, settle_dt
         pb.setPhysicsEngineParameter(fixedTimeStep=settle_dt, physicsClientId=c)
-        # On a slope the hull is held still along its heading meanwhile (a parked vehicle),
-        # or it would be rolling by t = 0; from t = 0 the snow's shear holds it, as on the
-        # paper's plant, from zero.
+        # On a slope the hull is held still along its heading meanwhile, or it would be
+        # rolling by t = 0. The hold acts at its centre of mass: no slope load transfer
+        # before t = 0 (a parked vehicle's brakes would hold it at the ground). From t = 0 the
+        # snow's shear holds it, as on the paper's plant, from zero.
         if self._terrain.grade_deg != 0.0:
             self._held = (0.0, 0.0, 0.0)
         try:
