@@ -285,7 +285,14 @@ def test_a_batch_on_slopes_is_its_single_runs() -> None:
             on_grade(accel, -TEN_PERCENT, known=False, duration=1.5),
             on_grade(brake, -TEN_PERCENT, duration=1.5),
             on_grade(shipped("accel_frozen_snow", True), -3.0, duration=1.5),
-            replace(accel, run=replace(accel.run, duration=1.5))]
+            replace(accel, run=replace(accel.run, duration=1.5)),
+            # the model estimate blind to a downhill; the literature snow; 200 Hz control
+            on_grade(replace(accel, controller=replace(accel.controller, estimator="model"),
+                             initial=replace(accel.initial, va=2.0, vt=2.0)),
+                     -TEN_PERCENT, known=False, duration=1.5),
+            on_grade(replace(accel, terrain=TERRAIN_PRESETS["snow_literature"],
+                             terrain_preset="snow_literature"), TEN_PERCENT, duration=1.5),
+            on_grade(brake, TEN_PERCENT, known=False, duration=1.5, control_rate=200.0)]
     result = run_batch(runs, trajectories=True)
     assert result.status[1] == "diverged"
     for lane, scenario in enumerate(runs):
