@@ -153,6 +153,11 @@ def _print_summary(result: RunResult) -> None:
         ("scenario", m["scenario"], ""),
         ("engine", m["engine"], ""),
         ("status", m["status"], ""),
+    ]
+    grade = result.scenario.terrain.grade_deg
+    if grade != 0.0:  # a slope changes every figure below: say so beside them
+        rows.append(("grade", grade, "deg"))
+    rows += [
         ("slip target", m["slip_target"], "-"),
         ("final speed", m["final_speed"], "m/s"),
         ("distance", m["distance"], "m"),

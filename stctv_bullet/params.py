@@ -419,3 +419,11 @@ class Scenario:
     def braking(self) -> bool:
         """True when the driver brakes (negative torque demand)."""
         return self.driver.torque < 0.0
+
+    @property
+    def label(self) -> str:
+        """The name for figure titles: with the slope, where there is one."""
+        grade = self.terrain.grade_deg
+        if grade == 0.0:
+            return self.name
+        return f"{self.name}, {abs(grade):g} deg {'uphill' if grade > 0.0 else 'downhill'}"

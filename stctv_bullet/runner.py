@@ -227,7 +227,7 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
         peak = peak_slip(scenario.vehicle, scenario.terrain)
         sign = -1.0 if scenario.braking else 1.0
         plot_run(result.trajectory.as_dict(), plot_path,
-                 f"{scenario.name} [{result.engine}]: slip ratio vs time",
+                 f"{scenario.label} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak)
         done(plot_path)
     return done.finish()

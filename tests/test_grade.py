@@ -390,3 +390,24 @@ def test_the_engines_agree_on_a_slope_on_uniform_pressure(name: str, grade: floa
     m = compare_metrics(analytic(scenario), run_scenario(scenario, "bullet"))
     assert abs(m["metrics"][headline(name)]["relative_diff"]) <= 0.01
     assert m["slip_mean_abs_diff_after_1s"] <= 0.005
+
+
+def test_the_outputs_name_the_slope(tmp_path) -> None:
+    """A slope changes every figure of a run: summary.json records it, the printed summary
+    shows it beside them, and the figures' titles name it; level ground keeps its titles."""
+    import json
+
+    for grade, row in ((TEN_PERCENT, True), (0.0, False)):
+        out = tmp_path / f"run_{grade:g}"
+        done = subprocess.run(
+            [sys.executable, "-m", "stctv_bullet", "run", "--engine", "analytic",
+             "--set", f"terrain.grade_deg={grade!r}", "--set", "scenario.duration=0.2",
+             "--out", str(out)], capture_output=True, text=True, cwd=ROOT, check=False)
+        assert done.returncode == 0, done.stderr
+        assert json.loads((out / "summary.json").read_text())["grade_deg"] == grade
+        grade_rows = [line for line in done.stdout.splitlines() if line.split()[:1] == ["grade"]]
+        assert grade_rows == ([f"  {'grade':<14} {grade:>12.4g} deg"] if row else [])
+    scenario = shipped("accel_frozen_snow")
+    assert scenario.label == "accel_frozen_snow"
+    assert on_grade(scenario, 5.71).label == "accel_frozen_snow, 5.71 deg uphill"
+    assert on_grade(scenario, -3.0).label == "accel_frozen_snow, 3 deg downhill"
