@@ -411,3 +411,32 @@ def test_the_outputs_name_the_slope(tmp_path) -> None:
     assert scenario.label == "accel_frozen_snow"
     assert on_grade(scenario, 5.71).label == "accel_frozen_snow, 5.71 deg uphill"
     assert on_grade(scenario, -3.0).label == "accel_frozen_snow, 3 deg downhill"
+
+
+@pytest.mark.bullet
+@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT])
+def test_the_multibody_pulls_h_of_the_slopes_normal_load(grade: float) -> None:
+    """On the dynamometer (hull and tracks held at a slip of 0.2) on a slope, the multibody's
+    traction is the closed form at the normal load M g cos(grade), not at M g: the wheels
+    carry what the slope leaves them. (On level ground: test_bullet_plant, within 1e-4.)"""
+    from stctv_bullet.plants.bullet import BulletPlant
+
+    scenario = on_grade(shipped("accel_frozen_snow", True), grade)
+    v = scenario.vehicle
+    plant = BulletPlant(scenario)
+    try:
+        plant.reset()
+        va = 5.0
+        vt = va / (1.0 - 0.2)
+        plant.hold_speeds(va, vt, vt)
+        plant.advance(0.0, 0.0, 499)
+        state = plant.advance(0.0, 0.0, 1)
+        load = normal_load(v, scenario.terrain)
+        expected = tractive_force(0.2, load, v, scenario.terrain)
+        # measured 4e-7 and 1.8e-5 (the shear's build-up not quite done, as on level ground)
+        assert sum(plant.wheel_loads()) == pytest.approx(load, rel=1e-5)
+        assert state.traction == pytest.approx(expected, rel=1e-4)
+        # what M g would give is 0.5 % off: the test tells the two apart
+        assert abs(tractive_force(0.2, v.weight, v, scenario.terrain) / expected - 1) > 1e-3
+    finally:
+        plant.close()
