@@ -7,9 +7,13 @@ all runs integrated at once on the paper's model, beside the closed form's limit
 
 The controller holds the traction peak (``slip_target = "peak"``). The closed form is the
 steepest grade whose weight's share the peak traction outpulls at 1 m/s,
-``H(i_peak, M g cos) - R = M g sin``. A run that rolls backwards ends (status ``diverged``):
-blind to the slope, the estimator's filter takes ``g sin(grade)`` for accelerometer offset,
-its H falls short by ``M g sin(grade)``, and the law cuts the torque.
+``H(i_peak, M g cos) - R = M g sin``. A run that rolls backwards ends (status ``diverged``).
+Blind to the slope, the estimator's filter takes ``g sin(grade)`` for accelerometer offset,
+its H falls short by ``M g sin(grade)`` and the law cuts the torque: the vehicle rolls back
+from 4 deg on; on the steepest grades its tracks spin instead and it crawls or slides back
+below the 0.1 m/s at which a run ends. Near the limit the realistic sensors' noise near rest
+costs a start from rest the little speed it has (at 16 deg it rolls back; with
+``sensors.ideal = true`` it climbs).
 """
 
 from __future__ import annotations

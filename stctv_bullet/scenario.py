@@ -304,7 +304,7 @@ _RULES: dict[str, _Rule] = {
     "terrain.kphi": _NON_NEGATIVE,
     "terrain.depth": _POSITIVE,
     # A carrier's rated gradient: 60 % (31 deg) for the M113; frozen snow holds it on far less
-    # (tan(grade) below its peak traction over M g, 0.31 at the paper's snow).
+    # (tan(grade) below its peak traction over M g, 0.32 at the paper's snow).
     "terrain.grade_deg": _Rule(lambda v: -30 <= v <= 30, ">= -30 and <= 30 deg"),
     # The plants model forward motion only (PHYSICS section 1: a brake never spins a track back).
     "initial.va": _INITIAL_SPEED,

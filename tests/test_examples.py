@@ -72,8 +72,11 @@ def test_what_if_terrain_compares_both_engines() -> None:
 
 def test_climb_grades_knows_the_slope_or_rolls_back() -> None:
     """Knowing the grade, the vehicle climbs every grade of the quick grid up to 12 deg, ever
-    slower, and none beyond the closed form's 16.2 deg; blind to it, it rolls back from 4 deg
-    on (measured 1.43, 0.80 and 1.28 s), for H falls short by M g sin(grade)."""
+    slower; at 16 deg, just under the closed form's 16.2 deg at 1 m/s, the realistic sensors'
+    noise near rest costs it its little speed and it rolls back (with ideal sensors it climbs,
+    0.31 m/s after 5 s), as at 20 deg. Blind to the grade it rolls back from 4 to 12 deg
+    (measured 1.43, 0.80 and 1.28 s), its H short by M g sin(grade); at 16 deg its tracks spin
+    and it slides back at 0.07 m/s, below the 0.1 m/s at which a run ends."""
     out = run_example("climb_grades.py")
     lines = out.splitlines()
     assert lines[0].split()[0] == "grade"
@@ -88,5 +91,6 @@ def test_climb_grades_knows_the_slope_or_rolls_back() -> None:
     assert known[0.0] == blind[0.0]  # on level ground the two are one run
     for grade in (4.0, 8.0, 12.0, 20.0):
         assert blind[grade].startswith("rolls back"), grade
-    assert known[20.0].startswith("rolls back")
+    assert -0.1 < float(blind[16.0]) < 0.0
+    assert known[16.0].startswith("rolls back") and known[20.0].startswith("rolls back")
     assert "climbs up to 16.2 deg at 1 m/s" in lines[7]

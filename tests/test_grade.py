@@ -72,7 +72,8 @@ def test_eq2_on_a_slope_from_the_columns(name: str, grade: float) -> None:
     after_start = t[:-1] > 0.02  # as on level ground (test_analytic): the traction's rise
     lhs = mass * np.diff(va) / np.diff(t)
     rhs = 0.5 * ((h - r)[1:] + (h - r)[:-1]) - pull
-    assert np.max(np.abs(lhs - rhs)[after_start]) < 2e-3 * np.max(np.abs(h))
+    # measured 0.12-2.24 N (the trapezoid on 1 ms rows), against H's 35 kN and the 11 kN pull
+    assert np.max(np.abs(lhs - rhs)[after_start]) < 1.5e-4 * np.max(np.abs(h))
     # The column stays the specific force (a guard: it is computed as that).
     np.testing.assert_allclose(accel, (h - r) / mass, rtol=1e-14, atol=1e-12)
 
@@ -108,7 +109,7 @@ def test_the_climbing_limit_of_the_peak_slip() -> None:
         pull = (tractive_force(peak_slip(v, ground), normal_load(v, ground), v, ground)
                 - motion_resistance(speed, v, ground))
         assert pull == pytest.approx(v.weight * math.sin(math.radians(grade)), rel=1e-12)
-    # peak traction 0.31 M g on the paper's snow; 3.1 kN of resistance at 1 m/s
+    # peak traction 0.32 M g on the paper's snow; 3.1 kN of resistance at 1 m/s
     assert 16.0 < moving < at_rest < 18.0
     below = analytic(on_grade(base, moving - 1.0, duration=4.0))
     above = analytic(on_grade(base, at_rest + 1.0, duration=4.0))
@@ -128,7 +129,7 @@ def test_the_climbing_limit_of_the_peak_slip() -> None:
         measured = np.gradient(cols["va"], cols["t"])[window]
         # measured 5e-5 and 1.7e-4 m/s^2 (the slip a hair off the peak, the central
         # difference), against the 0.17 m/s^2 a degree of slope makes
-        assert np.max(np.abs(measured - expected)) < 5e-4
+        assert np.max(np.abs(measured - expected)) < 3e-4
 
 
 def test_the_filter_takes_an_unknown_slope_for_accelerometer_offset() -> None:
@@ -141,10 +142,11 @@ def test_the_filter_takes_an_unknown_slope_for_accelerometer_offset() -> None:
         cols = analytic(on_grade(base, -TEN_PERCENT, known)).trajectory.as_dict()
         late = cols["t"] > 1.0  # the filter's offset has settled (0.5 s)
         errors[known] = float(np.mean(cols["traction_est"][late] - cols["traction"][late]))
-    # The offset of the accelerometer itself (0.02 m/s^2, 227 N of H) stays in both.
-    bias = base.vehicle.mass * base.sensors.accel_bias
-    assert abs(errors[True]) < bias
-    assert errors[False] == pytest.approx(-pull, abs=bias)
+    # The filter removes the accelerometer's own bias (0.02 m/s^2, 227 N of H) either way;
+    # what is left is the noise's mean, measured -6.6 N knowing the grade and -6.3 N beyond
+    # the slope's share blind.
+    assert abs(errors[True]) < 30.0
+    assert errors[False] == pytest.approx(-pull, abs=30.0)
 
 
 def test_the_filter_on_a_known_slope_reads_the_offset_alone() -> None:
@@ -183,7 +185,7 @@ def test_an_unknown_slope_stalls_the_climb_and_the_run_ends_rolling_back() -> No
                  - motion_resistance(cols["va"], v, ground)) / v.mass
                 - GRAVITY * math.sin(math.radians(TEN_PERCENT)))
     error = (np.gradient(cols["va"], cols["t"]) - expected)[late]
-    assert np.sqrt(np.mean(error ** 2)) < 2e-4
+    assert np.sqrt(np.mean(error ** 2)) < 1e-4
 
 
 def test_a_hill_start_needs_the_torque_that_holds_the_vehicle() -> None:
@@ -201,11 +203,15 @@ def test_a_hill_start_needs_the_torque_that_holds_the_vehicle() -> None:
         for torque in (0.0, 1000.0):
             scenario = replace(base, initial=replace(base.initial, torque=torque),
                                sensors=replace(base.sensors, ideal=ideal))
-            result = analytic(scenario)
-            outcome[ideal, torque] = (result.status, float(result.trajectory.column("va").min()))
-    assert outcome[True, 0.0][0] == "diverged"
-    assert outcome[True, 1000.0] [0] == outcome[False, 0.0][0] == "completed"
-    assert -0.01 < outcome[False, 0.0][1] < 0.0
+            outcome[ideal, torque] = analytic(scenario)
+    rolled = outcome[True, 0.0]
+    assert rolled.status == "diverged" and "rolled backwards" in rolled.reason
+    assert rolled.trajectory.column("t")[-1] == pytest.approx(0.149, abs=0.005)
+    for climbed, dip in ((outcome[True, 1000.0], 0.005), (outcome[False, 0.0], 0.01)):
+        # measured 2.7 and 6.0 mm/s back at worst, then 1.78 m/s after 1 s
+        va = climbed.trajectory.column("va")
+        assert climbed.status == "completed"
+        assert -dip < va.min() < 0.0 and va[-1] > 1.0
 
 
 def test_an_unknown_downhill_makes_anti_lock_worse_than_locked_tracks() -> None:
@@ -239,7 +245,7 @@ def test_a_held_braking_slip_stops_as_its_closed_form(grade: float) -> None:
                     + GRAVITY * math.sin(math.radians(grade)))
     closed_form = float(np.trapezoid(speeds / deceleration, speeds))
     ran = cols["distance"][released] - cols["distance"][held]
-    assert ran == pytest.approx(closed_form, rel=1e-4)
+    assert ran == pytest.approx(closed_form, rel=3e-5)  # measured 1.4e-5 to 1.5e-5
 
 
 def test_the_model_estimate_blind_to_a_slope_misses_the_acceleration_not_h() -> None:
@@ -250,21 +256,26 @@ def test_the_model_estimate_blind_to_a_slope_misses_the_acceleration_not_h() -> 
     base = replace(base, controller=replace(base.controller, estimator="model"),
                    initial=replace(base.initial, va=2.0, vt=2.0))  # the model estimate's start
     pull = GRAVITY * math.sin(math.radians(-TEN_PERCENT))
+    speeds = {}
     for known in (True, False):
         cols = analytic(on_grade(base, -TEN_PERCENT, known)).trajectory.as_dict()
         late = cols["t"] > 1.0
         traction_error = np.mean((cols["traction_est"] - cols["traction"])[late])
         accel_error = np.mean((cols["accel_est"] - np.gradient(cols["va"], cols["t"]))[late])
-        if known:
-            assert abs(traction_error) < 5.0
-            assert abs(accel_error) < 1e-3
+        speeds[known] = cols["va"][-1]
+        if known:  # measured 0.28 N and 2.1e-5 m/s^2
+            assert abs(traction_error) < 2.0
+            assert abs(accel_error) < 1e-4
         else:
             # The friction part of H at the weight W instead of W cos: W (1 - cos) tan(phi)
-            # = 198 N at most (times the mean shear fraction, below 1).
-            assert 0.0 < traction_error < 200.0
+            # = 198 N at most, times the mean shear fraction (below 1): measured 161.9 N.
+            assert 100.0 < traction_error < 198.0
             # x1dot = (H_est - R) / M: the specific force, g sin(grade) off the acceleration
+            # (measured within 3e-6 of this)
             assert accel_error == pytest.approx(pull + traction_error / base.vehicle.mass,
-                                                rel=1e-2)
+                                                rel=1e-4)
+    # It costs the blind drive little: 20.18 against 20.20 m/s after 5 s (8e-4).
+    assert abs(speeds[False] / speeds[True] - 1.0) < 2e-3
 
 
 def test_believed_terrain() -> None:
@@ -320,7 +331,7 @@ def test_a_grade_beyond_the_range_is_refused_in_one_line() -> None:
 @pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT, 15.0])
 def test_the_multibody_settles_parked_on_a_slope(grade: float) -> None:
     """Gravity tilted along a 30-deg heading: the wheels carry M g cos(grade) (measured within
-    4e-5 at 10 %, 2.8e-4 at 15 deg; the hull is held still along its heading while it settles)
+    4.2e-5 at 10 %, 2.8e-4 at 15 deg; the hull is held still along its heading while it settles)
     and the still accelerometer
     reads the specific force g sin(grade + pitch); then, free, the vehicle rolls downhill."""
     from stctv_bullet.plants.bullet import BulletPlant
@@ -330,7 +341,9 @@ def test_the_multibody_settles_parked_on_a_slope(grade: float) -> None:
     try:
         state = plant.reset()
         weight = scenario.vehicle.weight * math.cos(math.radians(grade))
-        assert sum(plant.wheel_loads()) == pytest.approx(weight, rel=5e-4)
+        # measured 9.3e-6 and 4.2e-5 at 10 %, 2.8e-4 at 15 deg
+        bound = 5e-5 if abs(grade) < 10.0 else 4e-4
+        assert sum(plant.wheel_loads()) == pytest.approx(weight, rel=bound)
         assert state.va == 0.0
         pitch = state.extra["pitch"]
         assert abs(pitch) < 1e-4  # held at its centre of mass: no moment to pitch it
@@ -350,7 +363,9 @@ def test_the_engines_agree_on_a_slope_but_for_the_load_transfer(name: str, grade
     quasi-static load transfer predicts (measured 6.6, 3.2, 4.0, 6.6 % against estimates of
     6.7, 3.2, 3.1, 5.5 %: uphill a drive's net force is smaller, so the same traction change
     is more of it); the slope's pull is the same on both, and the split closes as on level
-    ground: everything but the load transfer within 1.02 %, the residual within 0.004."""
+    ground: everything but the load transfer within 1.02 %, the residual within the running
+    gear's momentum, as on level ground (measured 0.0006-0.004 m/s or m, against bounds of
+    0.022 m/s and 0.08-0.14 m)."""
     from test_compare import RUNNING_GEAR_MOMENTUM, headline
 
     from stctv_bullet.compare import compare_metrics

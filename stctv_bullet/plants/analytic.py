@@ -5,8 +5,10 @@
 
 ``H`` is the total traction of both tracks, ``T`` the net torque on ONE sprocket and ``Jw`` one
 side's inertia referred to its sprocket (PHYSICS section 2). The grade's term is zero on the
-paper's level ground; on a slope the ground also carries only M g cos(grade), which H and R
-take (``terrain.normal_load``). Both sides are alike in this model:
+paper's level ground; on a slope the ground also carries only M g cos(grade), which H and the
+compaction resistance take (``terrain.normal_load``; on both presets the sinkage is at the
+snow's depth and the compaction does not change, and the running gear's resistance is per
+tonne of mass). Both sides are alike in this model:
 the plant drives them with the mean of the two torques it is given.
 
 The model is a few plain functions (:func:`plant_forces`, :func:`plant_rates`, :func:`rk4_step`)
