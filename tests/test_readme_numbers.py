@@ -219,3 +219,88 @@ def test_the_per_side_table(per_side: bool, lam: float) -> None:
     controller = (f"per side, lam {lam:.0f}/s" if per_side else
                   "one torque, lam 8/s (the paper)" if lam == 8.0 else "one torque, lam 16/s")
     says(f"| {controller} | ideal | {cells[0]} | | realistic | {cells[1]}")
+
+
+def _on_grade(name: str, grade: float, known: bool = True, ideal: bool | None = None):
+    """A shipped scenario on the analytic engine at ``grade`` deg, as "On a slope" runs it."""
+    scenario = shipped(name, ideal)
+    scenario = replace(scenario, terrain=replace(scenario.terrain, grade_deg=grade),
+                       controller=replace(scenario.controller, grade_known=known))
+    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+
+
+def test_the_slope_table() -> None:
+    """"On a slope": the analytic table, at --set terrain.grade_deg=5.71, realistic sensors."""
+    up = _on_grade("accel_frozen_snow", 5.71).summary()
+    says(f"| `accel_frozen_snow` uphill | {up['final_speed']:.2f} m/s after 5 s, "
+         f"slip {up['final_slip']:.3f} |")
+    blind_up = _on_grade("accel_frozen_snow", 5.71, known=False)
+    cols = blind_up.trajectory.as_dict()
+    zero_from = cols["t"][np.argmax(cols["torque"] == 0.0)]
+    assert np.all(cols["torque"][cols["t"] >= zero_from] == 0.0)
+    says(f"the law cuts the torque to 0 at {zero_from:.2f} s, the vehicle "
+         f"rolls back, the run ends at {cols['t'][-1]:.2f} s |")
+    down = _on_grade("accel_frozen_snow", -5.71).summary()
+    blind_down = _on_grade("accel_frozen_snow", -5.71, known=False).summary()
+    says(f"| `accel_frozen_snow` downhill | {down['final_speed']:.2f} m/s, slip "
+         f"{down['final_slip']:.3f} | {blind_down['final_speed']:.2f} m/s, slip "
+         f"{blind_down['final_slip']:.3f} (settles only at {blind_down['settling_time']:.2f} s) |")
+    brake = _on_grade("brake_frozen_snow", -5.71).summary()
+    blind_brake = _on_grade("brake_frozen_snow", -5.71, known=False).summary()
+    assert blind_brake["status"] == "completed"
+    says(f"| `brake_frozen_snow` downhill | stops in {brake['stop_distance']:.1f} m, "
+         f"{brake['stop_time']:.2f} s | H 11 kN too high: the law releases the brake, "
+         f"{blind_brake['final_speed']:.2f} m/s after {blind_brake['duration']:.0f} s, "
+         "not stopped |")
+    locked = _on_grade("brake_frozen_snow_no_tc", -5.71).summary()
+    says(f"| `brake_frozen_snow_no_tc` downhill (locked tracks) | stops in "
+         f"{locked['stop_distance']:.1f} m, {locked['stop_time']:.2f} s |")
+    brake_up = _on_grade("brake_frozen_snow", 5.71).summary()
+    says(f"| `brake_frozen_snow` uphill | stops in {brake_up['stop_distance']:.1f} m, "
+         f"{brake_up['stop_time']:.2f} s |")
+
+
+def test_the_slope_closed_forms() -> None:
+    """"On a slope": the climbing limits and the hill start's holding torque."""
+    import math
+
+    from stctv_bullet.params import GRAVITY, TERRAIN_PRESETS, VEHICLE_PRESETS
+    from stctv_bullet.terrain import steepest_grade
+
+    vehicle, snow = VEHICLE_PRESETS["m113"], TERRAIN_PRESETS["frozen_snow"]
+    moving, at_rest = (steepest_grade(vehicle, snow, speed) for speed in (1.0, 0.0))
+    says(f"`H(i_peak, M g cos) - R(1 m/s) = M g sin` ({moving:.1f} deg on frozen snow,")
+    says(f"rolls back 1 deg beyond the one with no resistance ({at_rest:.1f} deg)")
+    says(f"closed form's limit ({moving:.1f} deg at 1 m/s)")
+    hold = vehicle.mass * GRAVITY * math.sin(math.atan(0.1)) * vehicle.r / 2
+    says(f"(1 {hold - 1000:.0f} N m on 10 %)")
+
+
+@pytest.mark.slow
+@pytest.mark.bullet
+def test_the_two_engines_on_a_slope_table() -> None:
+    """"On a slope": every cell of the two-engine table (ideal sensors, a 10 % grade)."""
+    import math
+
+    from stctv_bullet.compare import compare_metrics
+    from stctv_bullet.runner import run_scenario
+
+    first_cell = {("accel_frozen_snow", 1): "`accel_frozen_snow` (final speed)",
+                  ("accel_frozen_snow", -1): "`accel_frozen_snow`",
+                  ("brake_frozen_snow", 1): "`brake_frozen_snow` (stopping distance)",
+                  ("brake_frozen_snow", -1): "`brake_frozen_snow`"}
+    grade = math.degrees(math.atan(0.1))
+    for (name, sign), label in first_cell.items():
+        scenario = shipped(name, True)
+        scenario = replace(scenario, terrain=replace(scenario.terrain, grade_deg=sign * grade))
+        metric = "stop_distance" if scenario.braking else "final_speed"
+        reference = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+        m = compare_metrics(reference, run_scenario(scenario, "bullet"))
+        uniform = replace(scenario, bullet=replace(scenario.bullet, contact_pressure="uniform"))
+        mu = compare_metrics(reference, run_scenario(uniform, "bullet"))
+        measured = 100 * m["metrics"][metric]["relative_diff"]
+        share = 100 * m["difference_breakdown"]["relative"]["terms"]["load_transfer"]
+        estimate = 100 * m["load_transfer_estimate"]["expected_relative_diff"]
+        flat = 100 * mu["metrics"][metric]["relative_diff"]
+        says(f"| {label} | {'uphill' if sign > 0 else 'downhill'} | {measured:+.1f} % | "
+             f"{share:+.1f} % | {estimate:+.1f} % | {measured - share:+.1f} % | {flat:+.2f} % |")
