@@ -340,7 +340,7 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     """``terrain``: the traction-vs-slip curve of a preset, CSV and PNG."""
     from .plots import plot_terrain
     from .runner import OutputError, prepare_output_dir
-    from .terrain import peak_slip, tractive_force
+    from .terrain import peak_slip, steepest_grade, tractive_force
 
     if args.preset not in TERRAIN_PRESETS:
         raise CliError(f"terrain preset {args.preset!r} does not exist; "
@@ -367,6 +367,9 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     print(f"wrote {csv_path}\nwrote {png_path}")
     print(f"  peak slip {peak:.4f}, H/W at peak {peak_ratio:.4f}, "
           f"H/W at slip 1: {tractive_force(1.0, weight, vehicle, terrain) / weight:.4f}")
+    # What the peak means on a slope: the steepest grade it climbs (terrain.steepest_grade).
+    print(f"  steepest grade at the peak slip: {steepest_grade(vehicle, terrain, 1.0):.1f} deg "
+          f"at 1 m/s, {steepest_grade(vehicle, terrain, 0.0):.1f} deg with no resistance")
     return 0
 
 

@@ -66,8 +66,11 @@ def test_braking_summary_has_stopping_point(tmp_path: Path) -> None:
     assert summary["metric_units"]["stop_time"] == "s"
 
 
-def test_terrain_curve(tmp_path: Path) -> None:
+def test_terrain_curve(tmp_path: Path, capsys) -> None:
     assert main(["terrain", "frozen_snow", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "steepest grade at the peak slip: 16.2 deg at 1 m/s, 17.7 deg with no resistance" \
+        in out  # terrain.steepest_grade, against its closed form in test_grade.py
     data = np.loadtxt(tmp_path / "terrain.csv", delimiter=",", skiprows=1)
     slip, ratio = data[:, 0], data[:, 1]
     assert slip[np.argmax(ratio)] == pytest.approx(0.2, abs=0.005)
