@@ -8,13 +8,11 @@ feels the specific force (H - R) / M, in which that pull does not appear.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import ROOT, shipped
+from conftest import shipped
 from test_analytic import energy_balance
 
 from stctv_bullet.batch import run_batch
@@ -291,19 +289,21 @@ def test_believed_terrain() -> None:
 def test_a_batch_on_slopes_is_its_single_runs() -> None:
     """Lanes on both slopes, blind and not, one rolling back: each bit for bit its run alone."""
     accel, brake = shipped("accel_frozen_snow", False), shipped("brake_frozen_snow", False)
-    runs = [on_grade(accel, TEN_PERCENT, duration=1.5),
-            on_grade(accel, TEN_PERCENT, known=False, duration=1.5),  # rolls back at 1.0 s
-            on_grade(accel, -TEN_PERCENT, known=False, duration=1.5),
-            on_grade(brake, -TEN_PERCENT, duration=1.5),
-            on_grade(shipped("accel_frozen_snow", True), -3.0, duration=1.5),
-            replace(accel, run=replace(accel.run, duration=1.5)),
+    runs = [on_grade(accel, TEN_PERCENT, duration=1.1),
+            on_grade(accel, TEN_PERCENT, known=False, duration=1.1),  # rolls back at 1.0 s
+            on_grade(accel, -TEN_PERCENT, known=False, duration=1.1),
+            on_grade(brake, -TEN_PERCENT, duration=1.1),
+            on_grade(shipped("accel_frozen_snow", True), -3.0, duration=1.1),
+            replace(accel, run=replace(accel.run, duration=1.1)),
             # the model estimate blind to a downhill; the literature snow; 200 Hz control
             on_grade(replace(accel, controller=replace(accel.controller, estimator="model"),
                              initial=replace(accel.initial, va=2.0, vt=2.0)),
-                     -TEN_PERCENT, known=False, duration=1.5),
+                     -TEN_PERCENT, known=False, duration=1.1),
+            # (its own time base: the literature snow's start takes ~20 substeps a tick, and
+            # every lane of a group would take them)
             on_grade(replace(accel, terrain=TERRAIN_PRESETS["snow_literature"],
-                             terrain_preset="snow_literature"), TEN_PERCENT, duration=1.5),
-            on_grade(brake, TEN_PERCENT, known=False, duration=1.5, control_rate=200.0)]
+                             terrain_preset="snow_literature"), TEN_PERCENT, duration=0.3),
+            on_grade(brake, TEN_PERCENT, known=False, duration=1.1, control_rate=200.0)]
     result = run_batch(runs, trajectories=True)
     assert result.status[1] == "diverged"
     for lane, scenario in enumerate(runs):
@@ -313,15 +313,15 @@ def test_a_batch_on_slopes_is_its_single_runs() -> None:
             np.testing.assert_array_equal(result.trajectory(lane)[name], column, err_msg=name)
 
 
-def test_a_grade_beyond_the_range_is_refused_in_one_line() -> None:
-    done = subprocess.run(
-        [sys.executable, "-m", "stctv_bullet", "run", "--engine", "analytic",
-         "--set", "terrain.grade_deg=35", "--out", str(ROOT / "results" / "never")],
-        capture_output=True, text=True, cwd=ROOT, check=False)
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
+def test_a_grade_beyond_the_range_is_refused_in_one_line(tmp_path, capsys) -> None:
+    from stctv_bullet.cli import main
+
+    never = tmp_path / "never"
+    assert main(["run", "--engine", "analytic", "--set", "terrain.grade_deg=35",
+                 "--out", str(never)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "terrain.grade_deg" in lines[0] and "<= 30 deg" in lines[0]
-    assert not (ROOT / "results" / "never").exists()
+    assert not never.exists()
 
 
 # ---- the multibody on a slope ----------------------------------------------------------------
@@ -355,9 +355,15 @@ def test_the_multibody_settles_parked_on_a_slope(grade: float) -> None:
         plant.close()
 
 
+# The two cases of the largest load transfer (the smallest net force) run by default; the
+# other two with the slow tests (CI runs both), to keep the default command's time.
 @pytest.mark.bullet
-@pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT], ids=["uphill", "downhill"])
-@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+@pytest.mark.parametrize("name, grade", [
+    ("accel_frozen_snow", TEN_PERCENT),
+    pytest.param("accel_frozen_snow", -TEN_PERCENT, marks=pytest.mark.slow),
+    pytest.param("brake_frozen_snow", TEN_PERCENT, marks=pytest.mark.slow),
+    ("brake_frozen_snow", -TEN_PERCENT),
+], ids=["accel-uphill", "accel-downhill", "brake-uphill", "brake-downhill"])
 def test_the_engines_agree_on_a_slope_but_for_the_load_transfer(name: str, grade: float) -> None:
     """Ideal sensors, each wheel's piece carrying its own load: the engines differ by what the
     quasi-static load transfer predicts (measured 6.6, 3.2, 4.0, 6.6 % against estimates of
@@ -407,20 +413,20 @@ def test_the_engines_agree_on_a_slope_on_uniform_pressure(name: str, grade: floa
     assert m["slip_mean_abs_diff_after_1s"] <= 0.005
 
 
-def test_the_outputs_name_the_slope(tmp_path) -> None:
+def test_the_outputs_name_the_slope(tmp_path, capsys) -> None:
     """A slope changes every figure of a run: summary.json records it, the printed summary
     shows it beside them, and the figures' titles name it; level ground keeps its titles."""
     import json
 
+    from stctv_bullet.cli import main
+
     for grade, row in ((TEN_PERCENT, True), (0.0, False)):
         out = tmp_path / f"run_{grade:g}"
-        done = subprocess.run(
-            [sys.executable, "-m", "stctv_bullet", "run", "--engine", "analytic",
-             "--set", f"terrain.grade_deg={grade!r}", "--set", "scenario.duration=0.2",
-             "--out", str(out)], capture_output=True, text=True, cwd=ROOT, check=False)
-        assert done.returncode == 0, done.stderr
+        assert main(["run", "--engine", "analytic", "--set", f"terrain.grade_deg={grade!r}",
+                     "--set", "scenario.duration=0.2", "--out", str(out)]) == 0
+        printed = capsys.readouterr().out
         assert json.loads((out / "summary.json").read_text())["grade_deg"] == grade
-        grade_rows = [line for line in done.stdout.splitlines() if line.split()[:1] == ["grade"]]
+        grade_rows = [line for line in printed.splitlines() if line.split()[:1] == ["grade"]]
         assert grade_rows == ([f"  {'grade':<14} {grade:>12.4g} deg"] if row else [])
     scenario = shipped("accel_frozen_snow")
     assert scenario.label == "accel_frozen_snow"
