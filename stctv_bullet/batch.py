@@ -92,7 +92,7 @@ from .sensors import (
     noise_terms,
     radar_reading,
 )
-from .terrain import _and_of, _any, _sum_of
+from .terrain import TerrainModel, _and_of, _any, _sum_of
 
 __all__ = [
     "BATCH_COLUMNS",
@@ -500,11 +500,10 @@ class _Group:
         self.ideal = first.sensors.ideal
         self.vehicle = stack_params([s.vehicle for s in scenarios])
         self.terrain = stack_params([s.terrain for s in scenarios])
-        believed = [believed_terrain(s.controller, s.terrain) for s in scenarios]
-        # The controller's model of the ground, where it differs from the plant's (a run blind
-        # to its slope); None: the same.
-        self.believed_terrain = (None if all(b is s.terrain for b, s in zip(believed, scenarios))
-                                 else stack_params(believed))
+        # The controller's model of the ground: the plant's, or level for a run blind to its
+        # slope.
+        self.believed_terrain = stack_params([believed_terrain(s.controller, s.terrain)
+                                              for s in scenarios])
         self.sensor_params = stack_params([s.sensors for s in scenarios], skip=("seed",))
         self.controller = stack_params([s.controller for s in scenarios],
                                        skip=("slip_target", "estimator"))
@@ -537,14 +536,7 @@ class _Group:
         ticks = self.ticks
         vehicle = self.vehicle
         plant = PlantModel(vehicle, self.terrain, xp=np)
-        if self.believed_terrain is None:
-            # The controller's model of the ground is the plant's (same params).
-            terrain = plant.terrain
-            grade_acceleration = plant.grade_acceleration
-        else:
-            believed = PlantModel(vehicle, self.believed_terrain, xp=np)
-            terrain = believed.terrain
-            grade_acceleration = believed.grade_acceleration
+        terrain = TerrainModel(vehicle, self.believed_terrain, xp=np)
         law = ControlLaw(self.controller, vehicle, terrain, self.driver_torque, self.slip_target,
                          period, boundary_layer=True, xp=np)
         actuator = Actuator(self.controller.torque_max, self.controller.torque_rate_max, period,
@@ -556,7 +548,8 @@ class _Group:
         noise = None
         # The estimator's filter runs with ideal sensors too (it estimates the offset).
         speed_filter = GroundSpeedFilter(sensors.speed_filter_time, period,
-                                         _as_lanes(self.initial.va, n), grade_acceleration)
+                                         _as_lanes(self.initial.va, n),
+                                         terrain.grade_acceleration)
         if not self.ideal:
             encoder = Encoder(sensors.encoder_counts, sensors.encoder_min_window,
                               sensors.encoder_max_window, sensors.encoder_min_counts, period,
@@ -599,8 +592,7 @@ class _Group:
                         va_est = speed_filter.update(ground_speed, accel_meas)
                     # Controller and actuator.
                     est = estimate_state(va_est, omega, omega, accel_meas - speed_filter.offset,
-                                         radius, mass, terrain, self.use_model,
-                                         grade_acceleration)
+                                         radius, mass, terrain, self.use_model)
                     torque_law, s = control_torque(est, phi, law)
                     phi_row = phi
                     phi = advance_layer(phi, law)

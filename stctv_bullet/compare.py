@@ -11,7 +11,7 @@ import numpy as np
 
 from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
-from .params import GRAVITY, Scenario
+from .params import Scenario
 from .results import (
     METRIC_UNITS,
     Announcer,
@@ -150,10 +150,11 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     cg_height = VehicleLayout(v).centre_of_mass[2]
     # The ground part of the resistance acts at ground level and pitches the hull as the
     # traction does; the engine applies the same two parts (TerrainModel.resistance_parts).
-    ground, drag = TerrainModel(v, terrain).resistance_parts(speed)
+    ground_model = TerrainModel(v, terrain)
+    ground, drag = ground_model.resistance_parts(speed)
     uniform = tractive_force(slip, normal_load(v, terrain), v, terrain)
     shifted = traction_with_load_transfer(slip, v, terrain, cg_height, ground)
-    net = uniform - ground - drag - GRAVITY * terrain.grade_sin * v.mass  # M va' on a slope too
+    net = uniform - ground - drag - v.mass * ground_model.grade_acceleration  # M va', sloped
     accel_change = (shifted - uniform) / net
     braking = scenario.braking
     # The estimate holds the slip fixed: true where the controller holds it on its target,

@@ -38,7 +38,6 @@ from typing import Any
 import numpy as np
 
 from .params import (
-    GRAVITY,
     ControllerParams,
     Scenario,
     SensorParams,
@@ -260,7 +259,7 @@ def _from_terrain_model(slip: Number, resistance: Number, terrain: TerrainModel,
 
 def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: Number,
                    radius: Number, mass: Number, terrain: TerrainModel,
-                   use_model: Any, grade_acceleration: Number = 0.0) -> Estimate:
+                   use_model: Any) -> Estimate:
     """The controller's estimate from the ground speed, the encoders and the accelerometer.
 
     Parameters
@@ -275,16 +274,16 @@ def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: N
     radius, mass : float or ndarray
         Sprocket radius (m) and vehicle mass (kg) of the controller's model.
     terrain : TerrainModel
-        The controller's model of the snow under the vehicle.
+        The controller's model of the ground under the vehicle: the snow, and the slope's
+        ``g sin(grade)``, which x1dot leaves out.
     use_model : bool or ndarray of bool
         True for the ``"model"`` estimator, False for ``"acceleration"``; per run in a batch.
-    grade_acceleration : float or ndarray
-        ``g sin(grade)`` (m/s^2) of the controller's model of the ground; 0 on level ground.
     """
     vt = (omega_left + omega_right) * (0.5 * radius)
     abs_va = terrain.xp.abs(va)
     slip, denominator = terrain.slip_and_denominator(va, vt, abs_va)
     resistance = terrain.resistance(va, abs_va)
+    grade_acceleration = terrain.grade_acceleration
     if use_model is True:
         x1dot, traction = _from_terrain_model(slip, resistance, terrain, mass,
                                               grade_acceleration)
@@ -333,12 +332,11 @@ class StateEstimator:
         self._radius = vehicle.r
         self._mass = vehicle.mass
         self._terrain = TerrainModel(vehicle, terrain)
-        self._grade_acceleration = GRAVITY * terrain.grade_sin
         # Ideal sensors read the radar exactly: the filter then only estimates the offset
         # (a pitching hull's gravity component is in an ideal accelerometer's reading too).
         self._ideal = sensors.ideal
         self._filter = GroundSpeedFilter(sensors.speed_filter_time, period, initial_speed,
-                                         self._grade_acceleration)
+                                         self._terrain.grade_acceleration)
         #: The last tick's estimate, and its accelerometer reading less offset (m/s^2).
         self._last: Estimate | None = None
         self._last_accel_reading = 0.0
@@ -356,8 +354,7 @@ class StateEstimator:
             va = meas.ground_speed
         self._last_accel_reading = accel = meas.accel - f.offset
         self._last = estimate_state(va, meas.omega_left, meas.omega_right, accel, self._radius,
-                                    self._mass, self._terrain, self._use_model,
-                                    self._grade_acceleration)
+                                    self._mass, self._terrain, self._use_model)
         return self._last
 
     def side_estimates(self, meas: Measurements) -> tuple[Estimate, Estimate]:
@@ -376,7 +373,6 @@ class StateEstimator:
             raise RuntimeError("side_estimates() needs an update() first")
         left, right = (replace(estimate_state(common.va, omega, omega, self._last_accel_reading,
                                               self._radius, self._mass, self._terrain,
-                                              self._use_model, self._grade_acceleration),
-                               accel=common.accel)
+                                              self._use_model), accel=common.accel)
                        for omega in (meas.omega_left, meas.omega_right))
         return left, right

@@ -33,6 +33,7 @@ import numpy as np
 
 from .params import (
     AIR_DENSITY,
+    GRAVITY,
     REST_SMOOTHING_SPEED,
     SLIP_SPEED_FLOOR,
     TerrainParams,
@@ -907,22 +908,34 @@ def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
 
 def steepest_grade(vehicle: VehicleParams, terrain: TerrainParams, speed: float,
                    slip: float | None = None) -> float:
-    """The steepest slope (deg) on which the traction at ``slip`` (the peak by default) still
-    outpulls the weight's share along it and the resistance at ``speed`` (m/s):
-    ``H(i, M g cos) - R(speed) = M g sin``, by bisection (the left side falls and the right
-    rises with the grade). 0 where even level ground is too much.
+    """The steepest slope (deg) on which the traction at ``slip`` still outpulls the weight's
+    share along it and the resistance at ``speed``.
 
-    ``terrain.grade_deg`` is ignored. At rest the resistance fades out (``tanh(v / 0.1)``), so
-    ``speed = 0`` gives the steepest slope a vehicle can hold, crawling.
+    Solves ``H(i, M g cos) - R(speed) = M g sin`` by bisection: the left side falls and the
+    right rises with the grade. At rest the resistance fades out (``tanh(v / 0.1)``), so
+    ``speed = 0`` gives the steepest slope a vehicle can hold, crawling. Scalars only.
+
+    Parameters
+    ----------
+    vehicle, terrain :
+        Parameters; ``terrain.grade_deg`` is ignored.
+    speed : float
+        Vehicle speed the resistance is taken at (m/s).
+    slip : float, optional
+        Slip ratio held (-); the terrain's peak (:func:`peak_slip`) by default.
+
+    Returns
+    -------
+    float
+        The grade (deg), in [0, 90); 0 where even level ground is too much.
     """
     if slip is None:
         slip = peak_slip(vehicle, terrain)
 
     def surplus(grade: float) -> float:
-        ground = dataclasses.replace(terrain, grade_deg=grade)
-        return (tractive_force(slip, normal_load(vehicle, ground), vehicle, ground)
-                - motion_resistance(speed, vehicle, ground)
-                - vehicle.weight * ground.grade_sin)
+        ground = TerrainModel(vehicle, dataclasses.replace(terrain, grade_deg=grade))
+        return (ground.traction(slip) - ground.resistance(speed)
+                - vehicle.mass * ground.grade_acceleration)
 
     low, high = 0.0, 90.0
     if surplus(low) <= 0.0:
@@ -937,8 +950,15 @@ def steepest_grade(vehicle: VehicleParams, terrain: TerrainParams, speed: float,
 
 
 def normal_load(vehicle: VehicleParams, terrain: TerrainParams) -> Number:
-    """Load the ground carries under both tracks (N): ``M g cos(grade)``, the weight on level
-    ground (``terrain.grade_deg`` = 0, the paper's case)."""
+    """Load the ground carries under both tracks (N): ``M g cos(grade)``.
+
+    On level ground (``terrain.grade_deg = 0``, the paper's case) the weight itself.
+
+    Parameters
+    ----------
+    vehicle, terrain :
+        Parameters, or "array dataclasses" of one value per run (then an array).
+    """
     return vehicle.weight * terrain.grade_cos
 
 
@@ -1036,9 +1056,12 @@ class TerrainModel:
         numpy, or the float namespace (:func:`ops_for`).
     weight : float or ndarray
         Normal load (N).
+    grade_acceleration : float or ndarray
+        ``g sin(grade)`` (m/s^2): how the slope pulls the vehicle back (0 on level ground).
     """
 
-    __slots__ = ("xp", "weight", "_traction_terms", "_resistance_terms", "_tw0")
+    __slots__ = ("xp", "weight", "grade_acceleration", "_traction_terms", "_resistance_terms",
+                 "_tw0")
 
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams,
                  weight: Number | None = None, xp: Any = None) -> None:
@@ -1046,6 +1069,7 @@ class TerrainModel:
             weight = normal_load(vehicle, terrain)
         self.xp = ops_for(vehicle, terrain, weight) if xp is None else xp
         self.weight = weight
+        self.grade_acceleration = GRAVITY * terrain.grade_sin
         self._traction_terms = _traction_terms(weight, vehicle, terrain)
         self._resistance_terms = _resistance_terms(weight, vehicle, terrain)
         self._tw0 = vehicle.tw0

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..params import GRAVITY, Scenario, VehicleParams
+from ..params import Scenario, VehicleParams
 from ..terrain import Number, TerrainModel, TerrainParams, _denominator
 from .base import PlantDivergence, PlantState
 
@@ -72,10 +72,7 @@ class PlantModel:
         self.r = vehicle.r
         self.b2 = vehicle.b2
         self.b3 = vehicle.b3
-        grade_acceleration = GRAVITY * terrain.grade_sin
-        # On level ground a batch takes a float 0: x - 0.0 is x, without an array operation.
-        self.grade_acceleration = (0.0 if not np.any(grade_acceleration)
-                                   else grade_acceleration)
+        self.grade_acceleration = self.terrain.grade_acceleration
         # Tw(vt) r / Jw = b3 Tw0 tanh(vt / 0.1): the tanh factor from the terrain module.
         self._friction_rate = vehicle.friction_rate
         #: dH/di at zero slip (N), the traction curve's steepest slope (it is concave beyond).

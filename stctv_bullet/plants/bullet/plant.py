@@ -187,7 +187,7 @@ class BulletPlant:
         self._gear_error_limit = self._scenario.bullet.gear_error_max
         # The ground stays the plane z = 0; a grade tilts gravity instead, uphill along the
         # initial heading: (-g sin(grade) h, -g cos(grade)).
-        along = GRAVITY * self._terrain.grade_sin
+        along = self._resistance_model.grade_acceleration
         self._gravity = (-along * math.cos(self._heading), -along * math.sin(self._heading),
                          -GRAVITY * self._terrain.grade_cos)
         self._airborne_steps_max = max(1, round(AIRBORNE_TIME_MAX / self._dt))
