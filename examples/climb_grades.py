@@ -42,9 +42,14 @@ def main() -> None:
     print(f"{'grade (deg)':>11} {'known: speed (m/s)':>19} {'blind: speed (m/s)':>19}")
     table: dict[float, dict[bool, str]] = {}
     for settings, summary in rows:
-        cell = (f"{summary['final_speed']:.2f}" if summary["status"] == "completed"
-                else f"rolls back {summary['duration']:.2f} s")
-        table.setdefault(settings["terrain.grade_deg"], {})[settings["controller.grade_known"]] = cell
+        if summary["status"] == "completed":
+            cell = f"{summary['final_speed']:.2f}"
+        elif "rolled backwards" in summary["reason"]:
+            cell = f"rolls back {summary['duration']:.2f} s"
+        else:  # an end this table does not expect: say which
+            cell = f"{summary['status']} {summary['duration']:.2f} s"
+        grade, known = settings["terrain.grade_deg"], settings["controller.grade_known"]
+        table.setdefault(grade, {})[known] = cell
     for grade, cells in table.items():
         print(f"{grade:>11g} {cells[True]:>19} {cells[False]:>19}")
     print(f"closed form: the peak traction climbs up to {limit:.1f} deg at 1 m/s "

@@ -122,8 +122,8 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     At the reference run's operating point (its mean slip and speed after the first second,
     where its traction controller holds the slip),
     :func:`stctv_bullet.load_transfer.traction_with_load_transfer` gives the traction with the
-    wheel loads of a pitched hull. Its change of the net force ``H - R`` changes the
-    acceleration, and so the final speed of a drive in proportion, and the stopping distance of
+    wheel loads of a pitched hull. Its change of the net force ``H - R - M g sin(grade)``
+    changes the acceleration, and so the final speed of a drive in proportion, and the stopping distance of
     a braking run in inverse proportion.
 
     Returns
@@ -191,6 +191,7 @@ def comparison_document(results: Mapping[str, RunResult]) -> dict[str, Any]:
     scenario = reference.scenario
     return {
         "scenario": scenario.name,
+        "grade_deg": scenario.terrain.grade_deg,
         "reference": reference.engine,
         "units": {"va": "m/s", "vt": "m/s", "slip": "-",
                   **{key: METRIC_UNITS[key] for key in SIDE_BY_SIDE}},
@@ -341,9 +342,9 @@ def difference_breakdown(reference: RunResult, other: RunResult,
     """The headline metric's difference between two runs, split by the force it comes from.
 
     Both vehicles obey ``M dv/dt = H - R - M g sin(grade)`` (the multibody's hull up to its
-    running gear's own momentum; the slope's pull is the same on both), so over the rows both runs cover the speed difference is the initial one plus
-    the impulse of the force difference over M, and the distance difference the time
-    integral of that. The force difference splits exactly, through the other run's
+    running gear's own momentum; the slope's pull is the same on both), so over the rows both
+    runs cover the speed difference is the initial one plus the impulse of the force
+    difference over M, and the distance difference the time integral of that. The force difference splits exactly, through the other run's
     ``traction_uniform`` column (what its own slips would give on the paper's uniform
     pressure), into:
 

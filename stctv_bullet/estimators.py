@@ -86,8 +86,20 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
 
 
 def believed_terrain(controller: ControllerParams, terrain: TerrainParams) -> TerrainParams:
-    """The ground in the controller's model: the scenario's, or the same snow on level ground
-    when ``controller.grade_known`` is false."""
+    """The ground in the controller's model of it.
+
+    Parameters
+    ----------
+    controller : ControllerParams
+        Its ``grade_known`` says whether the controller knows the slope.
+    terrain : TerrainParams
+        The scenario's ground.
+
+    Returns
+    -------
+    TerrainParams
+        ``terrain`` itself, or the same snow on level ground when the slope is not known.
+    """
     if controller.grade_known or terrain.grade_deg == 0.0:
         return terrain
     return replace(terrain, grade_deg=0.0)
@@ -151,8 +163,9 @@ def ground_speed_step(
     """One tick of the radar-accelerometer fusion: the new speed (m/s) and offset (m/s^2).
 
     The accelerometer less the slope's ``g sin(grade)`` and less its offset is integrated by
-    the trapezoid rule from the last reading; the radar's innovation ``e = radar - predicted`` (none when the radar reads NaN)
-    corrects the speed by ``k_v e`` and the offset by ``-k_o e``; the speed never goes below 0.
+    the trapezoid rule from the last reading; the radar's innovation ``e = radar - predicted``
+    (none when the radar reads NaN) corrects the speed by ``k_v e`` and the offset by
+    ``-k_o e``; the speed never goes below 0.
 
     Parameters
     ----------

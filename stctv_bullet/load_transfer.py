@@ -77,9 +77,9 @@ def traction_with_load_transfer(
     n = vehicle.road_wheels_per_side
     stations = np.array(layout.road_wheel_x * 2)  # both sides
     edges = np.array(layout.contact_piece_edges)
-    weight = normal_load(vehicle, terrain)
-    static = weight / (2 * n)
-    traction = tractive_force(slip, weight, vehicle, terrain)
+    load = normal_load(vehicle, terrain)  # M g cos(grade)
+    static = load / (2 * n)
+    traction = tractive_force(slip, load, vehicle, terrain)
     for _ in range(iterations):
         change = wheel_load_changes(traction - ground_resistance, cg_height, stations)
         loads = np.maximum(static + change[:n], 0.0)  # one side; the other is alike

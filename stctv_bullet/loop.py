@@ -29,9 +29,17 @@ from .terrain import slip_ratio
 
 
 def rolled_back(time: float, va: float) -> PlantDivergence:
-    """The error a run ends with when the vehicle rolls backwards (``va`` m/s at ``time`` s)
-    faster than :data:`~stctv_bullet.results.ROLLBACK_SPEED`: beyond what the sensors, the
-    estimator and the law model (forward motion only)."""
+    """The error a run ends with when the vehicle rolls backwards faster than
+    :data:`~stctv_bullet.results.ROLLBACK_SPEED`: beyond what the sensors, the estimator and
+    the law model (forward motion only).
+
+    Parameters
+    ----------
+    time : float
+        Simulated time of the row (s).
+    va : float
+        The vehicle's speed there (m/s), below ``-ROLLBACK_SPEED``.
+    """
     return PlantDivergence(time, f"the vehicle rolled backwards (va = {va:.4g} m/s, past "
                                  f"-{ROLLBACK_SPEED:g} m/s): the sensors and the controller "
                                  "model forward motion only")

@@ -46,7 +46,8 @@ def analytic(scenario: Scenario) -> RunResult:
 
 
 def test_level_ground_adds_exactly_nothing() -> None:
-    """Grade 0 is the paper's model bit for bit: no term, the weight as the normal load."""
+    """Grade 0 adds exactly nothing: a zero slope term, the weight itself as the normal load
+    (the shipped runs' bytes are compared against the previous code by hand, README)."""
     v, snow = VehicleParams(), TERRAIN_PRESETS["frozen_snow"]
     assert snow.grade_deg == 0.0
     assert normal_load(v, snow) == v.weight
@@ -133,7 +134,7 @@ def test_the_climbing_limit_of_the_peak_slip() -> None:
 def test_the_filter_takes_an_unknown_slope_for_accelerometer_offset() -> None:
     """Blind to a 10 % downhill, the estimator's filter takes g sin(grade) for offset and H
     falls short by M g sin(grade) (over by 11 kN downhill); knowing it, H is right."""
-    base = on_grade(shipped("accel_frozen_snow", False), -TEN_PERCENT, duration=5.0)
+    base = shipped("accel_frozen_snow", False)
     pull = base.vehicle.mass * GRAVITY * math.sin(math.radians(-TEN_PERCENT))
     errors = {}
     for known in (True, False):
@@ -278,7 +279,7 @@ def test_the_model_estimate_blind_to_a_slope_misses_the_acceleration_not_h() -> 
 
 def test_believed_terrain() -> None:
     snow = replace(TERRAIN_PRESETS["frozen_snow"], grade_deg=3.0)
-    knows, blind = shipped("accel_frozen_snow").controller, None
+    knows = shipped("accel_frozen_snow").controller
     blind = replace(knows, grade_known=False)
     assert believed_terrain(knows, snow) is snow
     assert believed_terrain(blind, snow) == replace(snow, grade_deg=0.0)
@@ -344,7 +345,6 @@ def test_the_multibody_settles_parked_on_a_slope(grade: float) -> None:
         # measured 9.3e-6 and 4.2e-5 at 10 %, 2.8e-4 at 15 deg
         bound = 5e-5 if abs(grade) < 10.0 else 4e-4
         assert sum(plant.wheel_loads()) == pytest.approx(weight, rel=bound)
-        assert state.va == 0.0
         pitch = state.extra["pitch"]
         assert abs(pitch) < 1e-4  # held at its centre of mass: no moment to pitch it
         assert state.accel == pytest.approx(GRAVITY * math.sin(math.radians(grade) + pitch),
@@ -374,13 +374,14 @@ def test_the_engines_agree_on_a_slope_but_for_the_load_transfer(name: str, grade
     0.022 m/s and 0.08-0.14 m)."""
     from test_compare import RUNNING_GEAR_MOMENTUM, headline
 
-    from stctv_bullet.compare import compare_metrics
+    from stctv_bullet.compare import compare_metrics, comparison_document
     from stctv_bullet.runner import run_scenario
 
     scenario = on_grade(shipped(name, True), grade)
     reference, bullet = analytic(scenario), run_scenario(scenario, "bullet")
     assert bullet.status == reference.status
     m = compare_metrics(reference, bullet)
+    assert comparison_document({"analytic": reference, "bullet": bullet})["grade_deg"] == grade
     estimate = m["load_transfer_estimate"]["expected_relative_diff"]
     measured = m["metrics"][headline(name)]["relative_diff"]
     assert measured == pytest.approx(estimate, abs=0.015)

@@ -221,12 +221,12 @@ def test_the_per_side_table(per_side: bool, lam: float) -> None:
     says(f"| {controller} | ideal | {cells[0]} | | realistic | {cells[1]}")
 
 
-def _on_grade(name: str, grade: float, known: bool = True, ideal: bool | None = None):
-    """A shipped scenario on the analytic engine at ``grade`` deg, as "On a slope" runs it."""
-    scenario = shipped(name, ideal)
-    scenario = replace(scenario, terrain=replace(scenario.terrain, grade_deg=grade),
-                       controller=replace(scenario.controller, grade_known=known))
-    return run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+def _on_grade(name: str, grade: float, known: bool = True):
+    """A shipped scenario (its own sensors) on the analytic engine at ``grade`` deg, as
+    "On a slope" runs it."""
+    from test_grade import analytic, on_grade
+
+    return analytic(on_grade(shipped(name), grade, known))
 
 
 def test_the_slope_table() -> None:

@@ -7,7 +7,9 @@ from typing import Protocol
 
 
 class PlantDivergence(RuntimeError):
-    """The plant's state became non-finite or failed a health check; the run must stop.
+    """The plant's state became non-finite, failed a health check or left what the model
+    covers (a vehicle rolling backwards, :func:`stctv_bullet.loop.rolled_back`); the run
+    must stop.
 
     Parameters
     ----------

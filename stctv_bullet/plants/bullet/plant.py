@@ -328,9 +328,12 @@ class BulletPlant:
         run_dt, self._dt = self._dt, settle_dt
         pb.setPhysicsEngineParameter(fixedTimeStep=settle_dt, physicsClientId=c)
         # On a slope the hull is held still along its heading meanwhile, or it would be
-        # rolling by t = 0. The hold acts at its centre of mass: no slope load transfer
-        # before t = 0 (a parked vehicle's brakes would hold it at the ground). From t = 0 the
-        # snow's shear holds it, as on the paper's plant, from zero.
+        # rolling by t = 0: the dynamometer's hold at zero speed (its tow force balances a
+        # shear and a ground resistance that are all but zero at rest, and the sprockets get
+        # no torque, as in the settling on level ground). The velocity reset acts at the
+        # centre of mass: no slope load transfer before t = 0 (a parked vehicle's brakes
+        # would hold it at the ground). From t = 0 the snow's shear holds it, as on the
+        # paper's plant, from zero.
         if self._terrain.grade_deg != 0.0:
             self._held = (0.0, 0.0, 0.0)
         try:

@@ -63,7 +63,7 @@ def critical_slip_damping_time(scenario: Scenario) -> float:
     """Time constant ``tau_d = 2 / omega`` (s) that critically damps the track mode at rest.
 
     ``omega^2 = C / (sigma m)``: C is one side's traction slope dH/dkappa at zero slip under
-    half the weight (``PlantModel.slip_stiffness``), m the reduced mass of one side's track
+    half the normal load, M g cos(grade) (``PlantModel.slip_stiffness``), m the reduced mass of one side's track
     (Jw / r^2) against half the vehicle (M / 2). Zero when ``sigma`` is zero.
     """
     v = scenario.vehicle
