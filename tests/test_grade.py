@@ -355,14 +355,14 @@ def test_the_multibody_settles_parked_on_a_slope(grade: float) -> None:
         plant.close()
 
 
-# The two cases of the largest load transfer (the smallest net force) run by default; the
-# other two with the slow tests (CI runs both), to keep the default command's time.
+# The case of the largest load transfer (the smallest net force) runs by default, the other
+# three with the slow tests (CI runs both), to keep the default command's time.
 @pytest.mark.bullet
 @pytest.mark.parametrize("name, grade", [
     ("accel_frozen_snow", TEN_PERCENT),
     pytest.param("accel_frozen_snow", -TEN_PERCENT, marks=pytest.mark.slow),
     pytest.param("brake_frozen_snow", TEN_PERCENT, marks=pytest.mark.slow),
-    ("brake_frozen_snow", -TEN_PERCENT),
+    pytest.param("brake_frozen_snow", -TEN_PERCENT, marks=pytest.mark.slow),
 ], ids=["accel-uphill", "accel-downhill", "brake-uphill", "brake-downhill"])
 def test_the_engines_agree_on_a_slope_but_for_the_load_transfer(name: str, grade: float) -> None:
     """Ideal sensors, each wheel's piece carrying its own load: the engines differ by what the
