@@ -11,7 +11,9 @@ from __future__ import annotations
 import fractions
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 #: Standard gravity (m/s^2), PHYSICS section 5 (W = M g, g = 9.81).
 GRAVITY = 9.81
@@ -126,16 +128,14 @@ class VehicleParams:
         return self.b3 * self.tw0
 
 
-def _tan_of_degrees(angle: float) -> float:
-    return math.tan(math.radians(angle))
+def _of_degrees(function: Callable[[float], float], angle: Any) -> Any:
+    """``function(radians(angle))`` of an angle in degrees, or of each element of an array of
+    them with the same ``math`` function (:func:`~stctv_bullet.terrain.per_element`): each run
+    of a batch gets the very value it gets alone (numpy's vectorised ``tan``, ``sin`` or
+    ``cos`` may differ in the last bit)."""
+    from .terrain import per_element  # (terrain imports this module)
 
-
-def _sin_of_degrees(angle: float) -> float:
-    return math.sin(math.radians(angle))
-
-
-def _cos_of_degrees(angle: float) -> float:
-    return math.cos(math.radians(angle))
+    return per_element(lambda degrees: function(math.radians(degrees)), angle)
 
 
 @dataclass(frozen=True)
@@ -168,29 +168,19 @@ class TerrainParams:
 
     @property
     def tan_phi(self) -> float:
-        """tan of the shearing angle (-).
-
-        Also for a batch's "array dataclass" (``phi_deg`` an array of one angle per run): the
-        same ``math`` functions then run per element, so each run gets the very value it gets
-        alone (numpy's vectorised ``tan`` may differ in the last bit).
-        """
-        from .terrain import per_element  # (terrain imports this module)
-
-        return per_element(_tan_of_degrees, self.phi_deg)
+        """tan of the shearing angle (-); also for a batch's "array dataclass" (``phi_deg`` an
+        array of one angle per run), element by element (:func:`_of_degrees`)."""
+        return _of_degrees(math.tan, self.phi_deg)
 
     @property
     def grade_sin(self) -> float:
         """sin of the grade (-), per element on a batch's arrays as :attr:`tan_phi`."""
-        from .terrain import per_element
-
-        return per_element(_sin_of_degrees, self.grade_deg)
+        return _of_degrees(math.sin, self.grade_deg)
 
     @property
     def grade_cos(self) -> float:
         """cos of the grade (-), per element on a batch's arrays as :attr:`tan_phi`."""
-        from .terrain import per_element
-
-        return per_element(_cos_of_degrees, self.grade_deg)
+        return _of_degrees(math.cos, self.grade_deg)
 
 
 #: Named terrain presets. ``snow_literature`` keeps the snow of ``frozen_snow`` but with the
