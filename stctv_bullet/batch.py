@@ -125,11 +125,13 @@ METRIC_UNITS: dict[str, str] = {"status": "", **RUN_METRIC_UNITS, "reason": ""}
 BATCH_COLUMNS = tuple(COLUMN_UNITS)
 
 
-def _time_base(scenario: Scenario) -> tuple[float, float, float, bool]:
+def _time_base(scenario: Scenario) -> tuple[float, float, float, bool, bool]:
     """What the runs of one integration share: ``scenario.duration``, ``scenario.dt``,
-    ``scenario.control_rate`` and ``sensors.ideal`` (runs are grouped by it)."""
+    ``scenario.control_rate``, ``sensors.ideal`` and whether the ground changes (runs are
+    grouped by it)."""
     run = scenario.run
-    return run.duration, run.dt, run.control_rate, scenario.sensors.ideal
+    return (run.duration, run.dt, run.control_rate, scenario.sensors.ideal,
+            scenario.terrain_change is not None)
 
 
 @dataclass
@@ -245,8 +247,9 @@ def run_batch(
 ) -> BatchResult:
     """Run scenarios on the analytic engine together, as arrays; summarise each run.
 
-    Scenarios of the same time base (``scenario.duration``, ``dt``, ``control_rate``) and
-    sensor kind (``sensors.ideal``) are integrated as one group; groups run one after the
+    Scenarios of the same time base (``scenario.duration``, ``dt``, ``control_rate``),
+    sensor kind (``sensors.ideal``) and with or without a ``[terrain_change]`` are integrated
+    as one group; groups run one after the
     other. Everything else may differ from run to run: vehicle, terrain, initial state,
     driver torque (driving and braking runs mixed), controller (on/off, gains, slip target or
     "peak", estimator), sensor parameters and seed.
@@ -500,6 +503,10 @@ class _Group:
         self.ideal = first.sensors.ideal
         self.vehicle = stack_params([s.vehicle for s in scenarios])
         self.terrain = stack_params([s.terrain for s in scenarios])
+        changes = [s.terrain_change for s in scenarios]
+        self.terrain_change = None if changes[0] is None else dataclasses.replace(
+            stack_params(changes, skip=("terrain", "preset")),
+            terrain=stack_params([change.terrain for change in changes]))
         # The controller's model of the ground: the plant's, or level for a run blind to its
         # slope.
         self.believed_terrain = stack_params([believed_terrain(s.controller, s.terrain)
@@ -535,7 +542,7 @@ class _Group:
         period = self.period
         ticks = self.ticks
         vehicle = self.vehicle
-        plant = PlantModel(vehicle, self.terrain, xp=np)
+        plant = PlantModel(vehicle, self.terrain, xp=np, terrain_change=self.terrain_change)
         terrain = TerrainModel(vehicle, self.believed_terrain, xp=np)
         law = ControlLaw(self.controller, vehicle, terrain, self.driver_torque, self.slip_target,
                          period, boundary_layer=True, xp=np)
@@ -562,7 +569,7 @@ class _Group:
         vt = _as_lanes(self.initial.vt, n)
         dist = np.zeros(n)
         angle = np.zeros(n)
-        forces = plant_forces(va, vt, plant)
+        forces = plant_forces(va, vt, dist, plant)
         accel = vehicle_acceleration(forces, plant)
 
         stats = _Statistics(n, self.slip_target, self.tick_time)
@@ -651,7 +658,7 @@ class _Group:
                         new = tuple(np.where(active, x_new, x)
                                     for x_new, x in zip(new, (va, vt, dist, angle)))
                     va, vt, dist, angle = new
-                    forces = plant_forces(va, vt, plant)
+                    forces = plant_forces(va, vt, dist, plant)
                     accel = vehicle_acceleration(forces, plant)
         finally:
             if noise is not None:

@@ -157,6 +157,10 @@ def _print_summary(result: RunResult) -> None:
     grade = result.scenario.terrain.grade_deg
     if grade != 0.0:  # a slope changes every figure below: say so beside them
         rows.append(("grade", grade, "deg"))
+    change = result.scenario.terrain_change
+    if change is not None:  # and so does a second ground
+        rows.append(("new ground", change.preset, ""))
+        rows.append(("new ground at", change.distance, "m"))
     rows += [
         ("slip target", m["slip_target"], "-"),
         ("final speed", m["final_speed"], "m/s"),

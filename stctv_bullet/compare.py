@@ -20,6 +20,7 @@ from .results import (
     rms_and_max,
     settling_band,
 )
+from .runner import terrain_change_document
 from .terrain import TerrainModel, normal_load, peak_slip, slip_ratio, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
@@ -164,8 +165,10 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     held = (scenario.controller.enabled
             and abs(slip - reference.slip_target) <= settling_band(reference.slip_target)
             ) or abs(slip) > peak
-    # With uniform contact pressure the engine's traction does not see the wheel loads at all.
-    held = held and scenario.bullet.contact_pressure == "wheel_loads"
+    # With uniform contact pressure the engine's traction does not see the wheel loads at all;
+    # and the estimate is of one ground's traction, whose change over a run it cannot follow.
+    held = (held and scenario.bullet.contact_pressure == "wheel_loads"
+            and scenario.terrain_change is None)
     return {
         "operating_slip": slip,
         "operating_speed": speed,
@@ -192,6 +195,7 @@ def comparison_document(results: Mapping[str, RunResult]) -> dict[str, Any]:
     return {
         "scenario": scenario.name,
         "grade_deg": scenario.terrain.grade_deg,
+        "terrain_change": terrain_change_document(scenario),
         "reference": reference.engine,
         "units": {"va": "m/s", "vt": "m/s", "slip": "-",
                   **{key: METRIC_UNITS[key] for key in SIDE_BY_SIDE}},

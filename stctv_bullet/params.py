@@ -190,6 +190,25 @@ TERRAIN_PRESETS: dict[str, TerrainParams] = {
     "snow_literature": TerrainParams(kw=0.022),
 }
 
+@dataclass(frozen=True)
+class TerrainChange:
+    """A second ground ahead of the vehicle (``[terrain_change]``): the classic test of a
+    traction control, the ground changing under a track that is held at its slip.
+
+    The boundary is straight and square to the heading. The front of each track's contact
+    reaches it when the trajectory's ``distance`` (the hull's travel) equals :attr:`distance`;
+    the contact then lies on both grounds, the front part on the new one, until the whole
+    contact length has passed it. The slope stays the same (the ground is one plane).
+    """
+
+    #: How far the front of the track contact is from the new ground at t = 0 (m).
+    distance: float
+    #: The new ground (its ``grade_deg`` is that of ``[terrain]``).
+    terrain: TerrainParams
+    #: Name of the preset it was built from.
+    preset: str = "frozen_snow"
+
+
 #: Named vehicle presets.
 VEHICLE_PRESETS: dict[str, VehicleParams] = {"m113": VehicleParams()}
 
@@ -399,6 +418,8 @@ class Scenario:
     controller: ControllerParams = field(default_factory=ControllerParams)
     sensors: SensorParams = field(default_factory=SensorParams)
     bullet: BulletParams = field(default_factory=BulletParams)
+    #: A second ground the vehicle drives onto, or None: the same ground throughout.
+    terrain_change: TerrainChange | None = None
     #: Names of the presets the vehicle and terrain were built from.
     vehicle_preset: str = "m113"
     terrain_preset: str = "frozen_snow"
@@ -412,8 +433,13 @@ class Scenario:
 
     @property
     def label(self) -> str:
-        """The name for figure titles: with the slope, where there is one."""
+        """The name for figure titles: with the slope and the change of ground, where there
+        are."""
+        label = self.name
         grade = self.terrain.grade_deg
-        if grade == 0.0:
-            return self.name
-        return f"{self.name}, {abs(grade):g} deg {'uphill' if grade > 0.0 else 'downhill'}"
+        if grade != 0.0:
+            label += f", {abs(grade):g} deg {'uphill' if grade > 0.0 else 'downhill'}"
+        change = self.terrain_change
+        if change is not None:
+            label += f", {change.preset} from {change.distance:g} m"
+        return label

@@ -167,6 +167,15 @@ def prepare_output_dir(path: str | Path, files: Sequence[str] = ()) -> Path:
     return path
 
 
+def terrain_change_document(scenario: Scenario) -> dict[str, Any] | None:
+    """``[terrain_change]`` as the results' JSON records it: the distance to the new ground
+    (m) and the preset it was built from; None where the ground does not change."""
+    change = scenario.terrain_change
+    if change is None:
+        return None
+    return {"distance": change.distance, "terrain": change.preset}
+
+
 def summary_document(result: RunResult) -> dict[str, Any]:
     """The content of ``summary.json`` for a run."""
     scenario = result.scenario
@@ -184,6 +193,7 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "vehicle": scenario.vehicle_preset,
         "terrain": scenario.terrain_preset,
         "grade_deg": scenario.terrain.grade_deg,
+        "terrain_change": terrain_change_document(scenario),
         "sensors": "ideal" if scenario.sensors.ideal else f"realistic, seed {scenario.sensors.seed}",
         "traction_control": scenario.controller.enabled,
         "metrics": {k: v for k, v in metrics.items() if k in METRIC_UNITS},

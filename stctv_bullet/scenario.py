@@ -1,6 +1,6 @@
 """Scenario files: TOML in, a validated, frozen :class:`~stctv_bullet.params.Scenario` out.
 
-A scenario file has up to eight tables, each optional::
+A scenario file has up to nine tables, each optional::
 
     [scenario]   name, description, duration (s), dt (s), control_rate (Hz)
     [vehicle]    preset = "m113", then any VehicleParams field
@@ -10,6 +10,7 @@ A scenario file has up to eight tables, each optional::
     [controller] ControllerParams fields
     [sensors]    SensorParams fields
     [bullet]     BulletParams fields
+    [terrain_change] distance (m), then preset and any TerrainParams field but grade_deg
 
 The keys a table accepts are the fields of its dataclass (read with :func:`dataclasses.fields`),
 so a field added to a dataclass is accepted here without touching this module. Missing keys keep
@@ -48,6 +49,7 @@ from stctv_bullet.params import (
     RunParams,
     Scenario,
     SensorParams,
+    TerrainChange,
     TerrainParams,
     VehicleParams,
 )
@@ -306,6 +308,8 @@ _RULES: dict[str, _Rule] = {
     # A carrier's rated gradient: 60 % (31 deg) for the M113; frozen snow holds it on far less
     # (tan(grade) below its peak traction over M g, 0.32 at the paper's snow).
     "terrain.grade_deg": _Rule(lambda v: -30 <= v <= 30, ">= -30 and <= 30 deg"),
+    # Ahead of the vehicle or under it from the start (0: the front of the contact is on it).
+    "terrain_change.distance": _NON_NEGATIVE,
     # The plants model forward motion only (PHYSICS section 1: a brake never spins a track back).
     "initial.va": _INITIAL_SPEED,
     "initial.vt": _INITIAL_SPEED,
@@ -352,8 +356,11 @@ _POSITIVE_SUFFIXES = ("_mass", "_inertia", "_radius", "_length", "_width", "_hei
 
 
 def _rule_for(table: str, key: str) -> _Rule | None:
-    """The range rule of ``table.key``: its entry in :data:`_RULES`, else by name suffix."""
+    """The range rule of ``table.key``: its entry in :data:`_RULES` (under the table whose
+    rules it takes, :data:`_RULES_OF`), else by name suffix."""
     rule = _RULES.get(f"{table}.{key}")
+    if rule is None and table in _RULES_OF:
+        rule = _RULES.get(f"{_RULES_OF[table]}.{key}")
     if rule is None and key.endswith(_POSITIVE_SUFFIXES):
         return _POSITIVE
     return rule
@@ -369,6 +376,17 @@ _TABLES: dict[str, tuple[type, dict[str, type]]] = {
     "controller": (ControllerParams, {}),
     "sensors": (SensorParams, {}),
     "bullet": (BulletParams, {}),
+    # A second ground: the keys of [terrain] but its slope, and where it begins.
+    "terrain_change": (TerrainParams, {"preset": str, "distance": float}),
+}
+
+#: Tables whose keys take the range rules of another table's.
+_RULES_OF = {"terrain_change": "terrain"}
+
+#: Keys of a table's dataclass that the table refuses, with the reason.
+_NOT_IN_TABLE: dict[tuple[str, str], str] = {
+    ("terrain_change", "grade_deg"): "the ground is one plane, so both grounds have the slope "
+                                     "of [terrain] grade_deg; allowed: set it there",
 }
 
 
@@ -479,23 +497,47 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
     name = values["scenario"].pop("name", _default_name(source, defaults["name"]))
     description = values["scenario"].pop("description", defaults["description"])
 
+    terrain = dataclasses.replace(TERRAIN_PRESETS[terrain_preset], **values["terrain"])
     scenario = Scenario(
         name=name,
         description=description,
         run=dataclasses.replace(RunParams(), **values["scenario"]),
         vehicle=dataclasses.replace(VEHICLE_PRESETS[vehicle_preset], **values["vehicle"]),
-        terrain=dataclasses.replace(TERRAIN_PRESETS[terrain_preset], **values["terrain"]),
+        terrain=terrain,
         initial=dataclasses.replace(InitialState(), **values["initial"]),
         driver=dataclasses.replace(DriverParams(), **values["driver"]),
         controller=dataclasses.replace(ControllerParams(), **values["controller"]),
         sensors=dataclasses.replace(SensorParams(), **values["sensors"]),
         bullet=dataclasses.replace(BulletParams(), **values["bullet"]),
         vehicle_preset=vehicle_preset,
+        terrain_change=_terrain_change(data, values["terrain_change"], terrain, terrain_preset,
+                                       source),
         terrain_preset=terrain_preset,
         source=source,
     )
     _check_consistency(scenario, source)
     return scenario
+
+
+def _terrain_change(data: Mapping, values: dict[str, Any], terrain: TerrainParams,
+                    terrain_preset: str, source: str) -> TerrainChange | None:
+    """The ``[terrain_change]`` table's second ground, None without the table.
+
+    Its keys change the ground of ``[terrain]`` (all of it: its preset's values and its
+    overrides); with a ``preset`` they change that preset's ground instead. The slope stays.
+    """
+    if "terrain_change" not in data:
+        return None
+    if "distance" not in values:
+        raise ScenarioError(source, "missing: where the new ground begins, in m ahead of the "
+                                    "front of the track contact at t = 0; allowed: >= 0",
+                            "terrain_change", "distance")
+    distance = values.pop("distance")
+    preset = values.pop("preset", None)
+    base = terrain if preset is None else TERRAIN_PRESETS[preset]
+    ground = dataclasses.replace(base, **values, grade_deg=terrain.grade_deg)
+    return TerrainChange(distance=distance, terrain=ground,
+                         preset=terrain_preset if preset is None else preset)
 
 
 def find_scenario(name_or_path: str) -> Path:
@@ -631,7 +673,8 @@ def _table_keys(table: str) -> dict[str, Any]:
     # The params module uses postponed annotations: resolve the strings to types.
     hints = typing.get_type_hints(cls)
     keys = dict(extra)
-    keys.update({f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init})
+    keys.update({f.name: hints[f.name] for f in dataclasses.fields(cls)
+                 if f.init and (table, f.name) not in _NOT_IN_TABLE})
     return keys
 
 
@@ -643,6 +686,8 @@ def _table_values(data: Mapping, table: str, source: str) -> dict[str, object]:
     keys = _table_keys(table)
     values: dict[str, object] = {}
     for key, value in raw.items():
+        if (table, key) in _NOT_IN_TABLE:
+            raise ScenarioError(source, _NOT_IN_TABLE[table, key], table, key)
         if key not in keys:
             shown = key if isinstance(key, str) else _describe(key)
             raise ScenarioError(source, _unknown(key, "key", keys), table, shown)
@@ -785,15 +830,19 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "vehicle",
                 "r",
             )
-    # Bekker's k = kc/b + kphi divides the pressure in the sinkage (PHYSICS section 3).
-    if not terrain.kc / vehicle.track_width + terrain.kphi > 0:
-        raise ScenarioError(
-            source,
-            f"kc = {terrain.kc:g} and kphi = {terrain.kphi:g} give kc/b + kphi = 0 "
-            "(b = vehicle.track_width); allowed: kc/b + kphi > 0",
-            "terrain",
-            "kphi",
-        )
+    grounds = [("terrain", terrain)]
+    if scenario.terrain_change is not None:
+        grounds.append(("terrain_change", scenario.terrain_change.terrain))
+    for table, ground in grounds:
+        # Bekker's k = kc/b + kphi divides the pressure in the sinkage (PHYSICS section 3).
+        if not ground.kc / vehicle.track_width + ground.kphi > 0:
+            raise ScenarioError(
+                source,
+                f"kc = {ground.kc:g} and kphi = {ground.kphi:g} give kc/b + kphi = 0 "
+                "(b = vehicle.track_width); allowed: kc/b + kphi > 0",
+                table,
+                "kphi",
+            )
 
     sensors = scenario.sensors
     # The encoder's window grows from the shortest to the longest; reversed, it is undefined.
@@ -806,10 +855,12 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
             "encoder_min_window",
         )
 
-    _check_force_terms(vehicle, terrain, source)
+    for table, ground in grounds:
+        _check_force_terms(vehicle, ground, source, table)
 
     dt = scenario.run.dt
-    per_second = substeps_at_rest(vehicle, terrain, dt) / dt
+    per_second, stiffest = max((substeps_at_rest(vehicle, ground, dt) / dt, table)
+                               for table, ground in grounds)
     if per_second > MAX_SUBSTEPS_PER_SECOND:
         # The stiffness is the traction's slope over the inertias 1/M + r^2 / (2 Jw): name the
         # one that dominates, as making it heavier is what helps.
@@ -817,15 +868,16 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         raise ScenarioError(
             source,
             f"{getattr(vehicle, key):g} {'kg m^2' if key == 'jw' else 'kg'} makes the track "
-            f"slip at rest so stiff (with this terrain's traction slope) that it needs "
+            f"slip at rest so stiff (with [{stiffest}]'s traction slope) that it needs "
             f"{per_second:.3g} RK4 substeps per simulated second; allowed: at most "
             f"{MAX_SUBSTEPS_PER_SECOND:.3g} (a larger {key}, or a gentler slope: the slope "
-            "grows with terrain.c, terrain.phi_deg and track_length / terrain.kw)",
+            f"grows with {stiffest}.c, {stiffest}.phi_deg and track_length / {stiffest}.kw)",
             "vehicle",
             key,
             # The slope's own keys too, so that the --set that made it is named.
-            related=("mass", "jw", "r", "track_length", "track_width", "terrain.kw",
-                     "terrain.c", "terrain.phi_deg", "terrain.kr", "terrain.preset"),
+            related=("mass", "jw", "r", "track_length", "track_width", f"{stiffest}.kw",
+                     f"{stiffest}.c", f"{stiffest}.phi_deg", f"{stiffest}.kr",
+                     f"{stiffest}.preset"),
         )
 
     controller = scenario.controller
@@ -861,10 +913,12 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
             )
 
 
-def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: str) -> None:
+def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: str,
+                       terrain_table: str = "terrain") -> None:
     """The constants both plants multiply by must be finite numbers: each key may be within
     its range while their product overflows (c = 1e308 gives an infinite traction, and
-    inf * 0 a NaN at rest, which would end the run as if it diverged)."""
+    inf * 0 a NaN at rest, which would end the run as if it diverged). ``terrain_table`` is
+    the table the ground's keys are in, for the message."""
     from stctv_bullet.terrain import (
         _strength_parts,
         _traction_terms,
@@ -880,20 +934,20 @@ def _check_force_terms(vehicle: VehicleParams, terrain: TerrainParams, source: s
     weight = vehicle.weight
     checks = (
         ("vehicle", "mass", "the weight M g", (), lambda: (weight,)),
-        ("terrain", "c", "the cohesion's share of the traction A c",
+        (terrain_table, "c", "the cohesion's share of the traction A c",
          ("vehicle.track_width", "vehicle.track_length"),
          lambda: _strength_parts(weight, vehicle, terrain)[:1]),
-        ("terrain", "phi_deg", "the friction's share of the traction W tan(phi)",
+        (terrain_table, "phi_deg", "the friction's share of the traction W tan(phi)",
          ("vehicle.mass",), lambda: _strength_parts(weight, vehicle, terrain)[1:]),
-        ("terrain", "c", "the traction's peak Kr (A c + W tan phi)",
-         ("terrain.phi_deg", "terrain.kr", "vehicle.track_width", "vehicle.track_length",
-          "vehicle.mass"),
-         lambda: _traction_terms(weight, vehicle, terrain)[:1]),
-        ("terrain", "kw", "the traction's slope L / Kw", ("vehicle.track_length",),
-         lambda: _traction_terms(weight, vehicle, terrain)[1:2]),
-        ("terrain", "kc", "the compaction resistance (of Bekker's kc, kphi and n)",
-         ("terrain.kphi", "terrain.n", "terrain.depth", "vehicle.track_width",
+        (terrain_table, "c", "the traction's peak Kr (A c + W tan phi)",
+         (f"{terrain_table}.phi_deg", f"{terrain_table}.kr", "vehicle.track_width",
           "vehicle.track_length", "vehicle.mass"),
+         lambda: _traction_terms(weight, vehicle, terrain)[:1]),
+        (terrain_table, "kw", "the traction's slope L / Kw", ("vehicle.track_length",),
+         lambda: _traction_terms(weight, vehicle, terrain)[1:2]),
+        (terrain_table, "kc", "the compaction resistance (of Bekker's kc, kphi and n)",
+         (f"{terrain_table}.kphi", f"{terrain_table}.n", f"{terrain_table}.depth",
+          "vehicle.track_width", "vehicle.track_length", "vehicle.mass"),
          lambda: (compaction_resistance(weight, vehicle, terrain),)),
     )
     for table, key, what, related, compute in checks:

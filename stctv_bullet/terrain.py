@@ -575,6 +575,18 @@ class TrackShear:
                 for k, (load, length) in enumerate(zip(loads, self.lengths)) if load > 0.0)
         return out, uniform
 
+    def part_force(self, slip: float, x_start: float, x_end: float, load: float) -> float:
+        """Tractive force (N) of the contact between ``x_start`` and ``x_end`` behind its
+        front (m) under ``load`` (N), as :func:`piece_tractive_force` on this snow."""
+        abs_slip = slip if slip >= 0.0 else -slip
+        sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
+        scale = abs_slip * self._inv_kw
+        kr, hump_half = self._kr, self._hump_half
+        change = (_shear_integral(scale * x_end, kr, hump_half, math)
+                  - _shear_integral(scale * x_start, kr, hump_half, math))
+        return _piece_force(sign, scale, x_end - x_start, load, self.track_width,
+                            self._cohesion, self._tan_phi, change, _ScalarOps)
+
 
 #: Markers of the shear history per shear modulus Kw of contact length (-): a numerical
 #: resolution, not physics. The trapezoidal rule over markers Kw / 16 apart misses the exact
@@ -1119,3 +1131,189 @@ class TerrainModel:
     def friction(self, vt: Number) -> Number:
         """Sprocket friction torque of one side (N m), as :func:`sprocket_friction`."""
         return self._tw0 * _rest_fade(vt, self.xp)
+
+
+def _uniform_piece_terms(weight: Any, vehicle: VehicleParams,
+                         terrain: TerrainParams) -> tuple[Any, Any, Any, Any]:
+    """State-independent terms of a piece of both tracks' contact under uniform pressure:
+    ``((A c + W tan phi) / L, 1 / Kw, Kr, a e / 2)``: the shear strength per metre of contact
+    (N/m), and the shear law's constants."""
+    cohesion, friction = _strength_parts(weight, vehicle, terrain)
+    return ((cohesion + friction) / vehicle.track_length, 1.0 / terrain.kw, terrain.kr,
+            _hump_half(terrain.kr))
+
+
+def _uniform_piece(slip: Number, x_start: Number, x_end: Number,
+                   terms: tuple[Any, Any, Any, Any], xp: Any) -> Number:
+    """Traction of the contact between ``x_start`` and ``x_end`` behind its front (m) under
+    uniform pressure (N): ``sign(i) (strength per metre) [I(u1) - I(u0)] Kw / |i|``.
+
+    Over the whole contact it is :meth:`TerrainModel.traction` (to rounding); at zero slip and
+    on a piece of no length it is 0.
+    """
+    per_length, inv_kw, kr, hump_half = terms
+    abs_slip = xp.abs(slip)
+    scale = abs_slip * inv_kw
+    change = (_shear_integral(scale * x_end, kr, hump_half, xp)
+              - _shear_integral(scale * x_start, kr, hump_half, xp))
+    return xp.sign(slip) * per_length * change / xp.maximum(scale, 1e-300)
+
+
+class TerrainCrossing:
+    """The contact of both tracks crossing from one ground onto another (``[terrain_change]``).
+
+    The boundary is square to the heading, ``start`` metres ahead of the front of the contact
+    at t = 0. Once the vehicle has travelled ``distance`` past it less than the contact
+    length L, the front ``s = distance - start`` of each contact is on the new ground and the
+    rest on the old one. The shear displacement along the contact stays ``j = |i| x``, for it
+    is the belt's slide over whatever lies under it; each part shears by its own ground's law
+    under the uniform pressure of eq. 2, so the traction is the sum of two
+    :func:`piece_tractive_force` pieces and moves from one ground's H(i) to the other's as the
+    contact passes the boundary (the multibody cuts its road wheels' pieces the same way,
+    :class:`TrackShear`). The compaction resistance is the work of making the rut, done at the
+    front of the contact: it is the new ground's from the moment the front reaches it. The
+    running gear and the air do not change.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    before, after : TerrainParams
+        The ground at the start and the new ground (scalar or "array dataclasses").
+    start : float or ndarray
+        Distance from the front of the contact to the new ground at t = 0 (m).
+    weight : float or ndarray, optional
+        Normal load on both tracks (N); :func:`normal_load` of ``before`` by default.
+    xp : module, optional
+        As for :class:`TerrainModel`.
+
+    Attributes
+    ----------
+    before, after : TerrainModel
+        The two grounds' models.
+    """
+
+    __slots__ = ("_after_piece", "_before_piece", "after", "before", "length", "start", "xp")
+
+    def __init__(self, vehicle: VehicleParams, before: TerrainParams, after: TerrainParams,
+                 start: Number, weight: Number | None = None, xp: Any = None) -> None:
+        if weight is None:
+            weight = normal_load(vehicle, before)
+        if xp is None:
+            xp = ops_for(vehicle, before, after, start, weight)
+        self.xp = xp
+        self.before = TerrainModel(vehicle, before, weight, xp)
+        self.after = TerrainModel(vehicle, after, weight, xp)
+        self.start = start
+        self.length = vehicle.track_length
+        self._before_piece = _uniform_piece_terms(weight, vehicle, before)
+        self._after_piece = _uniform_piece_terms(weight, vehicle, after)
+
+    def on_new_ground(self, distance: Number) -> Number:
+        """Length of each track's contact on the new ground (m), from 0 to L, after the
+        vehicle has travelled ``distance`` (m)."""
+        xp = self.xp
+        return xp.minimum(xp.maximum(distance - self.start, 0.0), self.length)
+
+    def traction(self, slip: Number, distance: Number) -> Number:
+        """Tractive force H of both tracks (N) at ``slip`` after travelling ``distance`` (m):
+        the old ground's H(i) before the boundary, the new one's past it, and between the two
+        pieces' sum."""
+        xp = self.xp
+        on_new = self.on_new_ground(distance)
+        if xp is not np:
+            if on_new <= 0.0:
+                return self.before.traction(slip)
+            if on_new >= self.length:
+                return self.after.traction(slip)
+        else:
+            # Most ticks of a batch have every run on one side of the boundary: skip the rest.
+            if _max_of(on_new, axis=None) <= 0.0:
+                return self.before.traction(slip)
+            if _min_of(on_new, axis=None) >= self.length:
+                return self.after.traction(slip)
+        across = (_uniform_piece(slip, 0.0, on_new, self._after_piece, xp)
+                  + _uniform_piece(slip, on_new, self.length, self._before_piece, xp))
+        if xp is not np:
+            return across
+        return np.where(on_new <= 0.0, self.before.traction(slip),
+                        np.where(on_new >= self.length, self.after.traction(slip), across))
+
+    def _ground(self, distance: Number) -> Any:
+        """Where the front of the contact is on the new ground (bool, or bool array)."""
+        return distance - self.start > 0.0
+
+    def resistance(self, va: Number, abs_va: Number, distance: Number) -> Number:
+        """Motion resistance R (N), as :meth:`TerrainModel.resistance`, with the compaction
+        of the ground under the front of the contact."""
+        on_new = self._ground(distance)
+        if self.xp is not np:
+            return (self.after if on_new else self.before).resistance(va, abs_va)
+        if not _or_of(on_new, axis=None):
+            return self.before.resistance(va, abs_va)
+        if _and_of(on_new, axis=None):
+            return self.after.resistance(va, abs_va)
+        return np.where(on_new, self.after.resistance(va, abs_va),
+                        self.before.resistance(va, abs_va))
+
+    def resistance_parts(self, va: Number, distance: Number) -> tuple[Number, Number]:
+        """:meth:`TerrainModel.resistance_parts` of the ground under the front of the contact
+        (the multibody's, on floats)."""
+        return (self.after if self._ground(distance) else self.before).resistance_parts(va)
+
+
+class CrossingShear:
+    """:class:`TrackShear` of a track whose contact crosses from one ground onto another:
+    the engine's road-wheel pieces under :class:`TerrainCrossing`'s split.
+
+    A piece wholly on one ground has that ground's force; the piece the boundary cuts is two
+    pieces, each with the share of the wheel's load its length carries (the pressure is
+    uniform along a wheel's piece) and its own ground's law.
+
+    Parameters
+    ----------
+    edges : sequence of float
+        Piece bounds behind the front of the contact, increasing (m).
+    track_width : float
+        Track width b (m).
+    before, after : TerrainParams
+        The ground at the start and the new ground.
+    """
+
+    def __init__(self, edges: list[float] | tuple[float, ...], track_width: float,
+                 before: TerrainParams, after: TerrainParams) -> None:
+        self.before = TrackShear(edges, track_width, before)
+        self.after = TrackShear(edges, track_width, after)
+        self.edges = self.before.edges
+
+    def forces_and_uniform(self, slip: float, loads: list[float] | tuple[float, ...],
+                           share: float, on_new: float) -> tuple[list[float], float]:
+        """:meth:`TrackShear.forces_and_uniform` with the front ``on_new`` metres of the
+        contact on the new ground (:meth:`TerrainCrossing.on_new_ground`)."""
+        edges = self.edges
+        if on_new <= edges[0]:
+            return self.before.forces_and_uniform(slip, loads, share)
+        if on_new >= edges[-1]:
+            return self.after.forces_and_uniform(slip, loads, share)
+        forces = self._forces(slip, loads, on_new)
+        if share <= 0.0:
+            return forces, 0.0
+        uniform = sum(self._forces(slip, [share if load > 0.0 else 0.0 for load in loads],
+                                   on_new))
+        return forces, uniform
+
+    def _forces(self, slip: float, loads: list[float] | tuple[float, ...],
+                on_new: float) -> list[float]:
+        ahead = self.after.forces(slip, loads)
+        behind = self.before.forces(slip, loads)
+        out = []
+        for k, (load, start, end) in enumerate(zip(loads, self.edges, self.edges[1:])):
+            if load <= 0.0 or end <= on_new:
+                out.append(ahead[k])
+            elif start >= on_new:
+                out.append(behind[k])
+            else:
+                share_ahead = (on_new - start) / (end - start)
+                out.append(self.after.part_force(slip, start, on_new, load * share_ahead)
+                           + self.before.part_force(slip, on_new, end,
+                                                    load * (1.0 - share_ahead)))
+        return out

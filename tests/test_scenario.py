@@ -45,12 +45,17 @@ TABLE_CLASSES = {
     "controller": params.ControllerParams,
     "sensors": params.SensorParams,
     "bullet": params.BulletParams,
+    "terrain_change": params.TerrainParams,
 }
-EXTRA_KEYS = {"scenario": ["name", "description"], "vehicle": ["preset"], "terrain": ["preset"]}
+EXTRA_KEYS = {"scenario": ["name", "description"], "vehicle": ["preset"], "terrain": ["preset"],
+              "terrain_change": ["preset", "distance"]}
+#: Fields of a table's dataclass that the table refuses: the second ground keeps the slope.
+REFUSED_KEYS = {"terrain_change": ["grade_deg"]}
 
 
 def table_keys(table: str) -> list[str]:
-    return EXTRA_KEYS.get(table, []) + [f.name for f in dataclasses.fields(TABLE_CLASSES[table])]
+    return EXTRA_KEYS.get(table, []) + [f.name for f in dataclasses.fields(TABLE_CLASSES[table])
+                                        if f.name not in REFUSED_KEYS.get(table, [])]
 
 
 def parsed(name: str) -> dict:
@@ -141,10 +146,15 @@ def test_terrain_override_on_preset():
 def test_every_dataclass_field_is_accepted():
     # The allowed keys come from the dataclasses: setting each field to its default must pass.
     data = {
-        table: {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+        table: {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)
+                if f.name not in REFUSED_KEYS.get(table, [])}
         for table, cls in TABLE_CLASSES.items()
     }
-    assert scenario_from_dict(data).controller == params.ControllerParams()
+    data["terrain_change"]["distance"] = 5.0
+    scenario = scenario_from_dict(data)
+    assert scenario.controller == params.ControllerParams()
+    assert scenario.terrain_change == params.TerrainChange(5.0, params.TerrainParams(),
+                                                           "frozen_snow")
 
 
 def test_range_rules_name_existing_fields():
@@ -652,6 +662,9 @@ def all_fields_typed_and_finite(obj) -> None:
     hints = typing.get_type_hints(type(obj))
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
+        if value is None:  # an optional table left out (terrain_change)
+            assert type(None) in typing.get_args(hints[f.name]), f.name
+            continue
         if dataclasses.is_dataclass(value):
             all_fields_typed_and_finite(value)
             continue

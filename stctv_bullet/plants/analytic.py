@@ -9,7 +9,9 @@ paper's level ground; on a slope the ground also carries only M g cos(grade), wh
 compaction resistance take (``terrain.normal_load``; on both presets the sinkage is at the
 snow's depth and the compaction does not change, and the running gear's resistance is per
 tonne of mass). Both sides are alike in this model:
-the plant drives them with the mean of the two torques it is given.
+the plant drives them with the mean of the two torques it is given. Where the ground changes
+ahead (``[terrain_change]``), H and R are those of the contact across the boundary at the
+distance travelled (``terrain.TerrainCrossing``), which the integration carries as a state.
 
 The model is a few plain functions (:func:`plant_forces`, :func:`plant_rates`, :func:`rk4_step`)
 that work on floats for one run and on numpy arrays for a batch of runs
@@ -24,8 +26,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..params import Scenario, VehicleParams
-from ..terrain import Number, TerrainModel, TerrainParams, _denominator
+from ..params import Scenario, TerrainChange, VehicleParams
+from ..terrain import Number, TerrainCrossing, TerrainModel, TerrainParams, _denominator
 from .base import PlantDivergence, PlantState
 
 #: Slip (-) at which the traction curve's slope at the origin is sampled.
@@ -43,11 +45,17 @@ class PlantModel:
         Likewise.
     xp : module, optional
         ``numpy`` to work on arrays even when every parameter is a float.
+    terrain_change : TerrainChange, optional
+        A second ground ahead (scalar, or with arrays of one value per run); None: the same
+        ground throughout.
 
     Attributes
     ----------
     terrain : TerrainModel
-        Traction, resistance and friction of this vehicle on this snow.
+        Traction, resistance and friction of this vehicle on this snow (on the ground at the
+        start, where the ground changes).
+    crossing : TerrainCrossing or None
+        Traction and resistance across the change of ground, None without one.
     xp : module or class
         numpy or the float namespace.
     mass : float or ndarray
@@ -62,11 +70,19 @@ class PlantModel:
         ``g sin(grade)`` (m/s^2): how the slope slows the vehicle (0 on level ground).
     """
 
-    __slots__ = ("terrain", "xp", "mass", "r", "b2", "b3", "grade_acceleration",
-                 "slip_stiffness", "drag_stiffness", "_friction_rate")
+    __slots__ = ("terrain", "crossing", "xp", "mass", "r", "b2", "b3", "grade_acceleration",
+                 "slip_stiffness", "drag_stiffness", "_friction_rate", "_stiffness_before",
+                 "_stiffness_after")
 
-    def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None) -> None:
-        self.terrain = TerrainModel(vehicle, terrain, xp=xp)
+    def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None,
+                 terrain_change: TerrainChange | None = None) -> None:
+        if terrain_change is None:
+            self.crossing = None
+            self.terrain = TerrainModel(vehicle, terrain, xp=xp)
+        else:
+            self.crossing = TerrainCrossing(vehicle, terrain, terrain_change.terrain,
+                                            terrain_change.distance, xp=xp)
+            self.terrain = self.crossing.before
         self.xp = self.terrain.xp
         self.mass = vehicle.mass
         self.r = vehicle.r
@@ -79,9 +95,33 @@ class PlantModel:
         probe = SLOPE_PROBE_SLIP if self.xp is not np else np.full(
             np.shape(self.terrain.weight) or (1,), SLOPE_PROBE_SLIP)
         self.slip_stiffness = self.terrain.traction(probe) / SLOPE_PROBE_SLIP
+        if self.crossing is not None:
+            # Across the boundary the slope lies between the two grounds' (a sum of pieces);
+            # slip_stiffness is the most it is anywhere (:meth:`slip_stiffness_at`, where).
+            self._stiffness_before = self.slip_stiffness
+            self._stiffness_after = self.crossing.after.traction(probe) / SLOPE_PROBE_SLIP
+            self.slip_stiffness = self.xp.maximum(self._stiffness_before,
+                                                  self._stiffness_after)
         #: d(drag / M)/d|va| per unit speed, 2 (0.5 rho Cd A) / M (1/m): the drag's stiffness,
         #: |va| times this, which only a very light vehicle with a large front feels.
         self.drag_stiffness = 2.0 * self.terrain.drag_coefficient / self.mass
+
+    def slip_stiffness_at(self, distance: Number | None) -> Number:
+        """dH/di at zero slip (N) of the ground under the contact after travelling
+        ``distance`` (m): the old ground's before the boundary, the new one's past it, the
+        larger of the two across; :attr:`slip_stiffness` where the ground does not change or
+        the distance is None (anywhere)."""
+        crossing = self.crossing
+        if crossing is None or distance is None:
+            return self.slip_stiffness
+        on_new = crossing.on_new_ground(distance)
+        if self.xp is not np:
+            if on_new <= 0.0:
+                return self._stiffness_before
+            return self._stiffness_after if on_new >= crossing.length else self.slip_stiffness
+        return np.where(on_new <= 0.0, self._stiffness_before,
+                        np.where(on_new >= crossing.length, self._stiffness_after,
+                                 self.slip_stiffness))
 
     def drive_rate(self, torque: Number) -> Number:
         """``r T / Jw`` (m/s^2): the track acceleration one sprocket's torque gives."""
@@ -93,8 +133,9 @@ class PlantModel:
 Forces = tuple[Number, Number, Number, Number]
 
 
-def plant_forces(va: Number, vt: Number, model: PlantModel) -> Forces:
-    """The state-dependent terms of eq. 2-3 at (va, vt): ``(H, R, Tw r / Jw, slip)``.
+def plant_forces(va: Number, vt: Number, distance: Number, model: PlantModel) -> Forces:
+    """The state-dependent terms of eq. 2-3 at (va, vt) after travelling ``distance`` (m):
+    ``(H, R, Tw r / Jw, slip)``; the distance matters only where the ground changes.
 
     Shared by the integrator and the plant's report: the report's forces are the next step's
     first RK4 stage, and its slip is the trajectory's.
@@ -102,8 +143,12 @@ def plant_forces(va: Number, vt: Number, model: PlantModel) -> Forces:
     tm = model.terrain
     abs_va = model.xp.abs(va)
     slip = tm.slip_and_denominator(va, vt, abs_va)[0]
-    return (tm.traction(slip), tm.resistance(va, abs_va), model._friction_rate * tm.rest_fade(vt),
-            slip)
+    friction = model._friction_rate * tm.rest_fade(vt)
+    crossing = model.crossing
+    if crossing is None:
+        return tm.traction(slip), tm.resistance(va, abs_va), friction, slip
+    return (crossing.traction(slip, distance), crossing.resistance(va, abs_va, distance),
+            friction, slip)
 
 
 def plant_rates(vt: Number, forces: Forces, drive: Number, holding: Any,
@@ -156,17 +201,22 @@ def rk4_step(
     """
     half = 0.5 * h
     if forces is None:
-        forces = plant_forces(va, vt, model)
+        forces = plant_forces(va, vt, distance, model)
+    # The stages' distances (distance' = va) matter only where the ground changes.
+    changes = model.crossing is not None
     a1, b1 = plant_rates(vt, forces, drive, holding, model)
     va2 = va + half * a1
     vt2 = vt + half * b1
-    a2, b2 = plant_rates(vt2, plant_forces(va2, vt2, model), drive, holding, model)
+    d2 = distance + half * va if changes else distance
+    a2, b2 = plant_rates(vt2, plant_forces(va2, vt2, d2, model), drive, holding, model)
     va3 = va + half * a2
     vt3 = vt + half * b2
-    a3, b3 = plant_rates(vt3, plant_forces(va3, vt3, model), drive, holding, model)
+    d3 = distance + half * va2 if changes else distance
+    a3, b3 = plant_rates(vt3, plant_forces(va3, vt3, d3, model), drive, holding, model)
     va4 = va + h * a3
     vt4 = vt + h * b3
-    a4, b4 = plant_rates(vt4, plant_forces(va4, vt4, model), drive, holding, model)
+    d4 = distance + h * va3 if changes else distance
+    a4, b4 = plant_rates(vt4, plant_forces(va4, vt4, d4, model), drive, holding, model)
     w = h / 6.0
     # y + h/6 (k1 + 2 k2 + 2 k3 + k4) for the speeds, and for distance' = va, angle' = vt / r
     # with the same stages, whose sum va + 2 va2 + 2 va3 + va4 is 6 va + h (a1 + a2 + a3):
@@ -189,7 +239,8 @@ def rk4_step(
 RK4_STABLE_STEP = 2.0
 
 
-def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel) -> Number:
+def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel,
+                    distance: Number | None = None) -> Number:
     """How many equal RK4 substeps the step ``h`` needs to stay stable at (va, vt) (>= 1).
 
     Near rest the slip is referred to the 0.1 m/s floor and the traction is stiff: the relative
@@ -200,11 +251,13 @@ def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel) -> Numb
     one substep is enough and the integration is the plain fixed-step RK4. The air drag's own
     rate ``2 (0.5 rho Cd A) |va| / M`` is added (an upper bound of the sum's): 5e-2 1/s for
     the M113 at 100 m/s, 1e4 1/s for a 10 kg vehicle with 100 m^2 of front, which it needs.
+    Where the ground changes, dH/di is that of the ground under the contact after
+    ``distance`` (m; :meth:`PlantModel.slip_stiffness_at`; None: the stiffer of the two).
     """
     xp = model.xp
     abs_va = xp.abs(va)
     denominator = _denominator(abs_va, xp.abs(vt), xp)
-    rate = (model.slip_stiffness / denominator * (1.0 / model.mass + model.b2)
+    rate = (model.slip_stiffness_at(distance) / denominator * (1.0 / model.mass + model.b2)
             + model.drag_stiffness * abs_va)
     if xp is np:
         return np.maximum(np.ceil(rate * h / RK4_STABLE_STEP), 1.0)
@@ -230,7 +283,7 @@ def stable_rk4_step(
     On arrays every run takes its own number of substeps of its own length (the others keep
     their state meanwhile), so each run of a batch computes exactly what it computes alone.
     """
-    n = stable_substeps(va, vt, h, model)
+    n = stable_substeps(va, vt, h, model, distance)
     if model.xp is not np:
         if n == 1:
             return rk4_step(va, vt, distance, angle, drive, holding, h, model, forces)
@@ -291,7 +344,8 @@ class AnalyticPlant:
 
     def __init__(self, scenario: Scenario) -> None:
         self._scenario = scenario
-        self.model = PlantModel(scenario.vehicle, scenario.terrain)
+        self.model = PlantModel(scenario.vehicle, scenario.terrain,
+                                terrain_change=scenario.terrain_change)
         self._dt = scenario.run.dt
         self._state = (0.0, 0.0, 0.0, 0.0)  # va, vt, distance, sprocket angle
         self._forces: Forces | None = None  # at the current state
@@ -326,7 +380,7 @@ class AnalyticPlant:
     def _report(self, torque: float) -> PlantState:
         va, vt, dist, angle = self._state
         m = self.model
-        forces = self._forces = plant_forces(va, vt, m)
+        forces = self._forces = plant_forces(va, vt, dist, m)
         return PlantState(
             t=self._time,
             va=va,

@@ -41,7 +41,14 @@ from typing import ClassVar
 import pybullet_data
 
 from ...params import GRAVITY, Scenario
-from ...terrain import ShearHistory, TerrainModel, TrackShear, slip_ratio
+from ...terrain import (
+    CrossingShear,
+    ShearHistory,
+    TerrainCrossing,
+    TerrainModel,
+    TrackShear,
+    slip_ratio,
+)
 from ..base import PlantDivergence, PlantState
 from .engine_import import import_pybullet
 from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
@@ -175,6 +182,13 @@ class BulletPlant:
         self._accel_sensor = (ac[0] - hull[0], ac[1] - hull[1], ac[2] - hull[2])
         self._resistance_model = TerrainModel(self._vehicle, self._terrain)
         self._shear = TrackShear(lay.contact_piece_edges, v.track_width, self._terrain)
+        # A second ground ahead: each wheel's piece of the contact shears on the ground under
+        # it, the hull's travel placing the pieces (as the analytic plant's distance does).
+        change = self._scenario.terrain_change
+        self._crossing = None if change is None else TerrainCrossing(
+            v, self._terrain, change.terrain, change.distance)
+        self._crossing_shear = None if change is None else CrossingShear(
+            lay.contact_piece_edges, v.track_width, self._terrain, change.terrain)
         carries_history = self._scenario.bullet.track_shear == "history"
         self._histories = [ShearHistory(lay.contact_piece_edges, v.track_width, self._terrain)
                            for _ in SIDES] if carries_history else []
@@ -552,10 +566,17 @@ class BulletPlant:
             forces, uniform_left = histories[0].forces_and_uniform(loads[:per_side], reference_share)
             forces_right, uniform_right = histories[1].forces_and_uniform(loads[per_side:],
                                                                           reference_share)
-        else:
+        elif self._crossing is None:
             shear = self._shear.forces_and_uniform
             forces, uniform_left = shear(damped[0], loads[:per_side], reference_share)
             forces_right, uniform_right = shear(damped[1], loads[per_side:], reference_share)
+        else:
+            on_new = self._crossing.on_new_ground(self._distance)
+            crossing_shear = self._crossing_shear.forces_and_uniform
+            forces, uniform_left = crossing_shear(damped[0], loads[:per_side], reference_share,
+                                                  on_new)
+            forces_right, uniform_right = crossing_shear(damped[1], loads[per_side:],
+                                                         reference_share, on_new)
         forces += forces_right
         traction = 0.0
         arm_torques = self._arm_shear_torque
@@ -591,7 +612,10 @@ class BulletPlant:
         # load stays within 4 % of it (pitch and heave); on both presets the sinkage is at the snow's
         # depth and Rc does not depend on the load at all; where it would (Rc ~ W^((n+1)/n))
         # by at most ~30 N, 0.1 % of the traction.
-        ground, drag = self._resistance_model.resistance_parts(self._va_cm)
+        if self._crossing is None:
+            ground, drag = self._resistance_model.resistance_parts(self._va_cm)
+        else:  # the compaction of the ground under the front of the contact
+            ground, drag = self._crossing.resistance_parts(self._va_cm, self._distance)
         if self._load_total <= 0.0:
             ground = 0.0
         if ground != 0.0:

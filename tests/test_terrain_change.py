@@ -1,0 +1,373 @@
+"""A second ground ahead (``[terrain_change]``): the contact crossing it, on both plants and in
+the batch.
+
+Once the vehicle has travelled ``distance``, the front ``s`` of each track's contact lies on the
+new ground: the shear displacement stays ``j = |i| x`` along the contact and each part shears by
+its own ground's law (``terrain.TerrainCrossing``), so H moves from one ground's H(i) to the
+other's over one contact length of travel. The compaction is the new ground's from the moment
+the front reaches it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import shipped
+from test_analytic import energy_balance
+from test_grade import TEN_PERCENT, analytic, on_grade
+
+from stctv_bullet.batch import run_batch
+from stctv_bullet.params import TERRAIN_PRESETS, Scenario, TerrainChange, VehicleParams
+from stctv_bullet.scenario import ScenarioError, apply_overrides, scenario_from_dict
+from stctv_bullet.terrain import (
+    CrossingShear,
+    TerrainCrossing,
+    motion_resistance,
+    normal_load,
+    piece_tractive_force,
+    tractive_force,
+)
+
+FROZEN, LITERATURE = TERRAIN_PRESETS["frozen_snow"], TERRAIN_PRESETS["snow_literature"]
+VEHICLE = VehicleParams()
+LENGTH = VEHICLE.track_length
+
+
+def onto(scenario: Scenario, ground, distance: float, preset: str = "", **run_fields) -> Scenario:
+    """The scenario with a second ground from ``distance`` (m) on, and other run fields."""
+    ground = replace(ground, grade_deg=scenario.terrain.grade_deg)
+    return replace(scenario, terrain_change=TerrainChange(distance, ground, preset or "custom"),
+                   run=replace(scenario.run, **run_fields))
+
+
+# ---- the law across the boundary -------------------------------------------------------------
+def test_the_crossing_is_two_pieces_of_the_reference_law() -> None:
+    """Across the boundary H is the new ground's piece in front and the old one's behind, each
+    under its share of the uniform load (``piece_tractive_force``, the reference's pieces);
+    before and past it, each ground's closed form; continuous where the contact meets and
+    leaves the boundary."""
+    start = 10.0
+    crossing = TerrainCrossing(VEHICLE, FROZEN, LITERATURE, start)
+    weight, width = normal_load(VEHICLE, FROZEN), 2.0 * VEHICLE.track_width
+    for slip in (1e-7, 0.01, 0.2, -0.3, 1.0):
+        for on_new in (1e-9, 0.3, 1.3, LENGTH - 1e-9):
+            expected = (piece_tractive_force(slip, 0.0, on_new, weight * on_new / LENGTH, width,
+                                             LITERATURE)
+                        + piece_tractive_force(slip, on_new, LENGTH,
+                                               weight * (LENGTH - on_new) / LENGTH, width, FROZEN))
+            assert crossing.traction(slip, start + on_new) == pytest.approx(expected, rel=1e-13)
+        old = tractive_force(slip, weight, VEHICLE, FROZEN)
+        new = tractive_force(slip, weight, VEHICLE, LITERATURE)
+        assert crossing.traction(slip, start - 5.0) == old
+        assert crossing.traction(slip, start) == old
+        assert crossing.traction(slip, start + LENGTH + 1.0) == new
+        # the ends meet the closed forms (measured within 3e-16)
+        assert crossing.traction(slip, start + 1e-12) == pytest.approx(old, rel=1e-11)
+        assert crossing.traction(slip, start + LENGTH - 1e-12) == pytest.approx(new, rel=1e-11)
+    assert crossing.traction(0.0, start + 1.0) == 0.0
+    # No jump on the way: at the paper's slip, 1 mm of travel moves H by at most 0.04 % (the
+    # stiff literature snow's shear peak sweeping in; measured 7 N of 36 kN).
+    distances = start + np.linspace(-0.1, LENGTH + 0.1, 2871)
+    h = np.array([crossing.traction(0.2, d) for d in distances])
+    assert np.max(np.abs(np.diff(h))) < 4e-4 * np.max(h)
+
+
+def test_the_crossing_on_arrays_is_each_runs_crossing() -> None:
+    """A batch's arrays (runs before, on and past the boundary, at rest too) give each run's
+    float result bit for bit."""
+    starts = np.array([10.0, 10.0, 10.0, 10.0, 3.0])
+    distances = np.array([5.0, 11.0, 20.0, 11.0, 4.0])
+    slips = np.array([0.2, 0.2, 0.2, 0.0, -0.5])
+    arrays = TerrainCrossing(VEHICLE, FROZEN, LITERATURE, starts, xp=np)
+    traction = arrays.traction(slips, distances)
+    resistance = arrays.resistance(slips * 5.0, np.abs(slips * 5.0), distances)
+    for k in range(len(starts)):
+        alone = TerrainCrossing(VEHICLE, FROZEN, LITERATURE, float(starts[k]))
+        assert traction[k] == alone.traction(float(slips[k]), float(distances[k]))
+        speed = float(slips[k] * 5.0)
+        assert resistance[k] == alone.resistance(speed, abs(speed), float(distances[k]))
+
+
+def test_the_compaction_is_the_grounds_under_the_front() -> None:
+    """R is the old ground's until the front of the contact reaches the new one, then the new
+    one's: the rut is made at the front (a shallower snow, 5 cm, compacts less)."""
+    shallow = replace(FROZEN, depth=0.05)
+    crossing = TerrainCrossing(VEHICLE, FROZEN, shallow, 10.0)
+    old, new = motion_resistance(4.0, VEHICLE, FROZEN), motion_resistance(4.0, VEHICLE, shallow)
+    assert new < old - 100.0  # the two differ
+    assert crossing.resistance(4.0, 4.0, 10.0) == old
+    assert crossing.resistance(4.0, 4.0, 10.0 + 1e-9) == new
+    assert crossing.resistance_parts(4.0, 10.5)[0] + crossing.resistance_parts(4.0, 10.5)[1] \
+        == pytest.approx(new, rel=1e-15)
+
+
+def test_the_multibody_pieces_add_up_to_the_crossing() -> None:
+    """The engine's road-wheel pieces (``CrossingShear``): under equal loads their sum is the
+    analytic contact's crossing; under unequal ones, the cut piece carries its wheel's load
+    in proportion to its parts' lengths."""
+    edges = tuple(k * LENGTH / 5 for k in range(6))
+    weight = normal_load(VEHICLE, FROZEN)
+    shear = CrossingShear(edges, VEHICLE.track_width, FROZEN, LITERATURE)
+    crossing = TerrainCrossing(VEHICLE, FROZEN, LITERATURE, 0.0)
+    equal = [weight / 10.0] * 5
+    for slip in (0.02, 0.2, -0.4):
+        for on_new in (0.0, 0.2, edges[2], 1.9, LENGTH):
+            forces, uniform = shear.forces_and_uniform(slip, equal, weight / 10.0, on_new)
+            assert 2.0 * sum(forces) == pytest.approx(crossing.traction(slip, on_new),
+                                                      rel=1e-13)
+            assert uniform == pytest.approx(sum(forces), rel=1e-13)
+    loads = [9000.0, 10000.0, 11000.0, 12000.0, 13000.0]
+    forces = shear.forces_and_uniform(0.2, loads, 0.0, 1.9)[0]
+    cut = 3  # 1.9 m lies between edges 3 and 4 (1.60 and 2.14 m)
+    into = (1.9 - edges[cut]) / (edges[cut + 1] - edges[cut])
+    width = VEHICLE.track_width
+    assert forces[cut] == pytest.approx(
+        piece_tractive_force(0.2, edges[cut], 1.9, loads[cut] * into, width, LITERATURE)
+        + piece_tractive_force(0.2, 1.9, edges[cut + 1], loads[cut] * (1 - into), width,
+                               FROZEN), rel=1e-13)
+    assert forces[1] == pytest.approx(
+        piece_tractive_force(0.2, edges[1], edges[2], loads[1], width, LITERATURE), rel=1e-13)
+    assert forces[4] == pytest.approx(
+        piece_tractive_force(0.2, edges[4], edges[5], loads[4], width, FROZEN), rel=1e-13)
+
+
+# ---- the analytic plant ------------------------------------------------------------------------
+def test_a_change_onto_the_same_ground_changes_nothing() -> None:
+    """The crossing's pieces add up to the closed form: onto the same snow the run is the same
+    to rounding (measured 0 m/s)."""
+    base = shipped("accel_frozen_snow", True)
+    base = replace(base, run=replace(base.run, duration=2.5))
+    same = analytic(onto(base, FROZEN, 2.0))
+    alone = analytic(base)
+    for name in ("va", "vt", "traction", "torque"):
+        np.testing.assert_allclose(same.trajectory.column(name), alone.trajectory.column(name),
+                                   rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow_no_tc"])
+def test_eq2_and_energy_across_the_boundary(name: str) -> None:
+    """Across a change from frozen to literature snow, M va' = H - R over the rows and the
+    work of the torques balances the kinetic energy and the losses, as on one ground."""
+    base = shipped(name, True)
+    scenario = onto(base, LITERATURE, 2.0, duration=2.5)
+    result = analytic(scenario)
+    cols = result.trajectory.as_dict()
+    distance = cols["distance"]
+    assert distance[0] < 2.0 and distance[-1] > 2.0 + LENGTH  # the run crosses the boundary
+    mass = scenario.vehicle.mass
+    t, va, h, r = (cols[k] for k in ("t", "va", "traction", "resistance"))
+    lhs = mass * np.diff(va) / np.diff(t)
+    rhs = 0.5 * ((h - r)[1:] + (h - r)[:-1])
+    # after the start's transient (the traction's rise, 15 N of closure at 24 ms on one
+    # ground as on two), and in the rows of the crossing
+    after_start = t[:-1] > 0.1
+    crossing = (distance[:-1] >= 2.0) & (distance[1:] <= 2.0 + LENGTH)
+    closure = np.abs(lhs - rhs)
+    print(f"{name}: eq. 2 closure {np.max(closure[after_start]):.3g} N, "
+          f"{np.max(closure[crossing]):.3g} N crossing")
+    # the bound of one ground (test_grade), rows of the crossing included; measured 0.68 and
+    # 3.4 N overall, 0.36 and 3.0 N crossing (the braked tracks lock as the contact crosses)
+    assert crossing.sum() > 100
+    assert np.max(closure[after_start]) < 1.5e-4 * np.max(np.abs(h))
+    work, balance = energy_balance(cols, scenario.vehicle)
+    print(f"{name}: energy {work / balance - 1:.3g}")
+    assert work == pytest.approx(balance, rel=1e-5)
+
+
+def test_the_rows_have_each_grounds_traction() -> None:
+    """Before the boundary each row's H is the old ground's H at the row's slip, past it the
+    new one's; between, the controller holds the slip while H moves from one to the other."""
+    scenario = onto(shipped("accel_frozen_snow", True), LITERATURE, 2.0, duration=2.5)
+    cols = analytic(scenario).trajectory.as_dict()
+    distance, slip, h = cols["distance"], cols["slip"], cols["traction"]
+    weight = normal_load(VEHICLE, FROZEN)
+    before, past = distance <= 2.0, distance >= 2.0 + LENGTH
+    across = ~before & ~past
+    assert before.sum() > 100 and past.sum() > 100 and across.sum() > 100
+    np.testing.assert_array_equal(h[before], tractive_force(slip[before], weight, VEHICLE, FROZEN))
+    np.testing.assert_allclose(h[past], tractive_force(slip[past], weight, VEHICLE, LITERATURE),
+                               rtol=1e-15)
+    # the law holds its target across (ideal sensors; measured within 2e-4)
+    assert np.max(np.abs(slip[across] - 0.2)) < 1e-3
+    # literature snow's peak lies at 2 % slip: at 0.2 the new ground pulls 19 % less
+    assert np.mean(h[past]) / np.mean(h[before & (distance > 1.0)]) == pytest.approx(0.81,
+                                                                                   abs=0.01)
+
+
+def test_a_batch_across_a_change_is_its_single_runs() -> None:
+    """Lanes crossing at different distances, driving and braking, ideal and realistic, with a
+    lane on one ground beside them: each bit for bit its run alone."""
+    accel, brake = shipped("accel_frozen_snow", False), shipped("brake_frozen_snow", True)
+    # A weaker, shallower snow of frozen snow's stiffness: the literature snow's stiff slope
+    # needs ~10 substeps a step below 16 m/s, which every lane of a group takes, in numpy.
+    weaker = replace(FROZEN, c=600.0, phi_deg=15.0, depth=0.05)
+    runs = [onto(accel, weaker, 0.3, duration=0.8),
+            onto(accel, weaker, 0.0, duration=0.8),
+            onto(replace(accel, sensors=replace(accel.sensors, seed=7)), FROZEN, 0.5,
+                 duration=0.8),
+            replace(accel, run=replace(accel.run, duration=0.8)),  # one ground: its own group
+            onto(brake, weaker, 6.0, duration=0.8),
+            # at braking speed the literature snow needs a substep or two
+            onto(on_grade(brake, TEN_PERCENT), LITERATURE, 3.0, duration=0.3)]
+    result = run_batch(runs, trajectories=True)
+    for lane, scenario in enumerate(runs):
+        alone = analytic(scenario)
+        distance = alone.trajectory.column("distance")
+        if scenario.terrain_change is not None:  # each crosses the boundary in its run
+            assert distance[0] <= scenario.terrain_change.distance < distance[-1], lane
+        assert result.summaries[lane] == alone.summary(), lane
+        for name, column in alone.trajectory.as_dict().items():
+            np.testing.assert_array_equal(result.trajectory(lane)[name], column, err_msg=name)
+
+
+# ---- scenario files and outputs ----------------------------------------------------------------
+def test_the_table_changes_the_ground_of_terrain() -> None:
+    """Keys not given keep [terrain]'s values (its preset's and its overrides), a preset
+    replaces them, and the slope is [terrain]'s."""
+    base = {"terrain": {"preset": "snow_literature", "c": 900.0, "grade_deg": 3.0}}
+    change = scenario_from_dict({**base, "terrain_change": {"distance": 4.0, "kr": 0.5}})
+    assert change.terrain_change == TerrainChange(
+        4.0, replace(LITERATURE, c=900.0, grade_deg=3.0, kr=0.5), "snow_literature")
+    preset = scenario_from_dict({**base, "terrain_change": {"distance": 4.0,
+                                                            "preset": "frozen_snow"}})
+    assert preset.terrain_change.terrain == replace(FROZEN, grade_deg=3.0)
+    assert scenario_from_dict(base).terrain_change is None
+    swept = scenario_from_dict(apply_overrides(base, {"terrain_change.distance": 7}))
+    assert swept.terrain_change.distance == 7.0
+
+
+@pytest.mark.parametrize("table, message", [
+    ({}, "[terrain_change] distance: missing"),
+    ({"distance": -1.0}, "[terrain_change] distance: -1.0 is out of range; allowed: >= 0"),
+    ({"distance": 1.0, "grade_deg": 2.0}, "[terrain_change] grade_deg: the ground is one plane"),
+    ({"distance": 1.0, "kr": 0.0}, "[terrain_change] kr: 0.0 is out of range"),
+    ({"distance": 1.0, "preset": "ice"}, "[terrain_change] preset: the string 'ice' is not"),
+    ({"distance": 1.0, "c": 1e308}, "[terrain_change] c: 1e+308 makes the cohesion's share"),
+    # far too stiff to integrate: the message names the new ground's keys
+    ({"distance": 1.0, "kw": 1e-7}, ("[vehicle] jw: 77 kg m^2 makes the track slip at rest "
+                                     "so stiff (with [terrain_change]'s traction slope)")),
+])
+def test_a_bad_terrain_change_is_refused_in_one_line(table: dict, message: str) -> None:
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict({"terrain_change": table}, "run.toml")
+    assert str(err.value).startswith(f"run.toml: {message}")
+    assert "\n" not in str(err.value)
+
+
+def test_the_shear_history_refuses_a_change_on_the_bullet_engine(tmp_path, capsys) -> None:
+    """The history carries one ground's law along the contact: the bullet engine refuses the
+    pair before it starts, the analytic engine runs it."""
+    from stctv_bullet.cli import main
+
+    path = tmp_path / "history.toml"
+    path.write_text('[scenario]\nduration = 0.05\n[terrain_change]\ndistance = 1.0\n'
+                    '[bullet]\ntrack_shear = "history"\n')
+    assert main(["run", str(path), "--engine", "bullet", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {path}: [bullet] track_shear: \"history\" carries one "
+                          "ground's")
+    assert "\n" not in err
+    assert not (tmp_path / "b").exists()
+    assert main(["run", str(path), "--engine", "analytic", "--out", str(tmp_path / "a")]) == 0
+
+
+def test_the_outputs_name_the_change(tmp_path, capsys) -> None:
+    """summary.json records the change, the printed summary shows it, the titles name it."""
+    from stctv_bullet.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--engine", "analytic", "--set", "terrain_change.distance=1.5",
+                 "--set", 'terrain_change.preset="snow_literature"',
+                 "--set", "scenario.duration=0.2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["terrain_change"] == {"distance": 1.5, "terrain": "snow_literature"}
+    assert "  new ground     snow_literature " in printed.splitlines()
+    assert f"  {'new ground at':<14} {1.5:>12.4g} m" in printed.splitlines()
+    level = shipped("accel_frozen_snow")
+    assert onto(level, LITERATURE, 12.0, "snow_literature").label == \
+        "accel_frozen_snow, snow_literature from 12 m"
+    assert analytic(replace(level, run=replace(level.run, duration=0.01))).scenario \
+        .terrain_change is None
+
+
+# ---- the multibody --------------------------------------------------------------------------------
+@pytest.mark.bullet
+def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact() -> None:
+    """Hull and tracks held at 5 m/s and a slip of 0.2: as the hull travels over the boundary,
+    the multibody's traction, step by step, is the analytic contact's crossing at the hull's
+    distance (its road wheels' pieces cut where the analytic contact is cut)."""
+    from stctv_bullet.plants.bullet import BulletPlant
+
+    start = 0.5
+    scenario = onto(shipped("accel_frozen_snow", True), LITERATURE, start)
+    crossing = TerrainCrossing(VEHICLE, FROZEN, LITERATURE, start)
+    plant = BulletPlant(scenario)
+    worst, samples = 0.0, 0
+    try:
+        plant.reset()
+        va, vt = 5.0, 5.0 / 0.8
+        plant.hold_speeds(va, vt, vt)
+        state = plant.advance(0.0, 0.0, 1)
+        # the hull's travel places the pieces; the shear of a step is from its start
+        while state.distance < start + LENGTH + 0.3:
+            distance = state.distance
+            state = plant.advance(0.0, 0.0, 1)
+            if distance > 0.3:  # the shear has built up (within 1e-4 at 500 steps on one ground)
+                expected = crossing.traction(0.2, distance)
+                worst = max(worst, abs(state.traction / expected - 1.0))
+                samples += 1
+    finally:
+        plant.close()
+    print(f"multibody crossing: worst {worst:.3g} over {samples} steps")
+    assert samples > 500
+    assert worst < 1e-3
+
+
+#: The other ground of the engine comparisons: frozen snow's shear law, weaker and shallower.
+WEAKER = replace(FROZEN, c=600.0, phi_deg=15.0, depth=0.05)
+
+
+@pytest.mark.bullet
+@pytest.mark.parametrize("name, ground, pressure", [
+    ("accel_frozen_snow", LITERATURE, "wheel_loads"),
+    pytest.param("accel_frozen_snow", WEAKER, "wheel_loads", marks=pytest.mark.slow),
+    pytest.param("brake_frozen_snow", LITERATURE, "wheel_loads", marks=pytest.mark.slow),
+    pytest.param("brake_frozen_snow", WEAKER, "wheel_loads", marks=pytest.mark.slow),
+    pytest.param("accel_frozen_snow", LITERATURE, "uniform", marks=pytest.mark.slow),
+    pytest.param("brake_frozen_snow", WEAKER, "uniform", marks=pytest.mark.slow),
+], ids=["accel-literature", "accel-weaker", "brake-literature", "brake-weaker",
+        "accel-literature-uniform", "brake-weaker-uniform"])
+def test_the_engines_agree_across_a_change_but_for_the_load_transfer(
+        name: str, ground, pressure: str) -> None:
+    """Ideal sensors, the ground changing 10 m on: the engines' headline metric differs by the
+    load transfer's measured share and within 1.25 % besides, as on one ground (measured:
+    +1.70 / +3.62 % final speed onto the literature / weaker snow, of which the load transfer
+    +2.67 / +4.73 %; +1.20 / +4.82 % stopping distance, of which +0.89 / +4.45 %). On uniform
+    pressure the engines agree within 0.47 %, the slip within 0.0023."""
+    from test_compare import headline
+
+    from stctv_bullet.compare import compare_metrics
+    from stctv_bullet.runner import run_scenario
+
+    scenario = onto(shipped(name, True), ground, 10.0)
+    scenario = replace(scenario, bullet=replace(scenario.bullet, contact_pressure=pressure))
+    reference, bullet = analytic(scenario), run_scenario(scenario, "bullet")
+    assert bullet.status == reference.status
+    for run in (reference, bullet):  # both cross within the run
+        assert run.trajectory.column("distance")[-1] > 10.0 + LENGTH
+    m = compare_metrics(reference, bullet)
+    assert m["load_transfer_estimate"]["applies"] is False  # one ground's estimate
+    assert m["slip_mean_abs_diff_after_1s"] <= 0.005
+    relative = m["difference_breakdown"]["relative"]
+    measured = m["metrics"][headline(name)]["relative_diff"]
+    assert relative["measured"] == pytest.approx(measured, rel=1e-9)
+    if pressure == "uniform":
+        assert abs(measured) <= 0.01
+        assert relative["terms"]["load_transfer"] == 0.0
+    else:
+        assert abs(measured - relative["terms"]["load_transfer"]) <= 0.0125
+        assert relative["terms"]["load_transfer"] > 0.005  # it is there, and measured
