@@ -94,3 +94,29 @@ def test_climb_grades_knows_the_slope_or_rolls_back() -> None:
     assert -0.1 < float(blind[16.0]) < 0.0
     assert known[16.0].startswith("rolls back") and known[20.0].startswith("rolls back")
     assert "climbs up to 16.2 deg at 1 m/s" in lines[7]
+
+
+def test_slip_target_across_a_change_shows_no_target_suits_both_grounds() -> None:
+    """Frozen snow's H/W at the targets are the reference's (PHYSICS section 5: 0.106, 0.286,
+    0.318 at 0.02, 0.1, 0.2); the literature snow's peak lies near 0.02. On frozen snow alone
+    the drive is fastest at 0.2; onto the literature snow from 3 m, 0.2 loses speed to the
+    weaker shear past its peak (measured 6.68 against 7.03 m/s after 2.5 s) and 0.02 gains
+    (3.01 against 2.81); traction control beats the fixed torque on both grounds."""
+    out = run_example("slip_target_across_a_change.py")
+    lines = out.splitlines()
+    assert lines[0].split()[:2] == ["slip", "target"]
+    rows = {}
+    for line in lines[1:4]:
+        target, frozen, literature, alone, onto = (float(x) for x in line.split())
+        rows[target] = frozen, literature, alone, onto
+    assert list(rows) == [0.02, 0.1, 0.2]
+    assert [round(rows[t][0], 3) for t in rows] == [0.106, 0.286, 0.318]
+    assert rows[0.02][1] > rows[0.1][1] > rows[0.2][1]  # past the literature snow's peak
+    alone = [rows[t][2] for t in rows]
+    assert alone == sorted(alone)  # frozen snow alone: the faster the nearer its peak
+    assert rows[0.2][3] < rows[0.2][2] - 0.2
+    assert rows[0.02][3] > rows[0.02][2] + 0.1
+    no_tc = lines[4].split()
+    assert no_tc[:2] == ["no", "TC"]
+    assert float(no_tc[2]) < rows[0.2][2] and float(no_tc[3]) < rows[0.2][3]
+    assert "the literature snow from 3 m on" in lines[5]

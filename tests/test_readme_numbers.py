@@ -304,3 +304,69 @@ def test_the_two_engines_on_a_slope_table() -> None:
         flat = 100 * mu["metrics"][metric]["relative_diff"]
         says(f"| {label} | {'uphill' if sign > 0 else 'downhill'} | {measured:+.1f} % | "
              f"{share:+.1f} % | {estimate:+.1f} % | {measured - share:+.1f} % | {flat:+.2f} % |")
+
+
+def test_the_change_of_ground_closed_forms() -> None:
+    """"Onto another ground": H/W at 0.2 on each ground and its most across the boundary."""
+    from stctv_bullet.params import TERRAIN_PRESETS, VEHICLE_PRESETS
+    from stctv_bullet.terrain import TerrainCrossing, normal_load, peak_slip
+
+    vehicle = VEHICLE_PRESETS["m113"]
+    frozen, literature = TERRAIN_PRESETS["frozen_snow"], TERRAIN_PRESETS["snow_literature"]
+    weight = normal_load(vehicle, frozen)
+    crossing = TerrainCrossing(vehicle, frozen, literature, 0.0)
+    across = np.linspace(0.0, vehicle.track_length, 26701)  # 0.1 mm apart
+    ratio = np.array([crossing.traction(0.2, s) for s in across]) / weight
+    says(f"whose traction peaks at {peak_slip(vehicle, literature):.3f} slip")
+    says(f"it goes from {ratio[0]:.3f} W over {ratio.max():.3f} W "
+         f"({across[np.argmax(ratio)]:.2f} m of the contact across")
+    says(f"to {ratio[-1]:.3f} W")
+
+
+@pytest.mark.slow
+def test_the_slip_target_table_across_a_change() -> None:
+    """"Onto another ground": every row of the table, from the example at its full length."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" /
+                                               "slip_target_across_a_change.py")],
+                          capture_output=True, text=True, timeout=300, check=True)
+    lines = proc.stdout.splitlines()
+    for line in lines[1:-2]:
+        target, frozen, literature, alone, onto = line.split()
+        says(f"| {target} | {frozen} | {literature} | {alone} m/s | {onto} m/s |")
+    _, _, alone, onto = lines[-2].split()
+    says(f"| no traction control (`accel_frozen_snow_no_tc`) | | | {alone} m/s | {onto} m/s |")
+    assert "after 5 s from rest; the literature snow from 3 m on" in lines[-1]
+    # the Examples list: the best target on each ground
+    rows = {float(line.split()[0]): line.split() for line in lines[1:-2]}
+    best_alone = max(rows, key=lambda target: float(rows[target][3]))
+    best_onto = max(rows, key=lambda target: float(rows[target][4]))
+    says(f"on frozen snow alone {best_alone:g} is best ({rows[best_alone][3]} m/s after 5 s), "
+         f"across the change {best_onto:g} ({rows[best_onto][4]} m/s, against "
+         f"{rows[0.2][4]} at 0.2;")
+
+
+@pytest.mark.slow
+@pytest.mark.bullet
+def test_the_two_engines_across_a_change() -> None:
+    """"Onto another ground": the engines' differences and their load transfer's shares."""
+    from test_compare import headline
+    from test_terrain_change import LITERATURE, WEAKER, onto
+
+    from stctv_bullet.compare import compare_metrics
+    from stctv_bullet.runner import run_scenario
+
+    for name in ("accel_frozen_snow", "brake_frozen_snow"):
+        cells = []
+        for ground in (LITERATURE, WEAKER):
+            scenario = onto(shipped(name, True), ground, 10.0)
+            m = compare_metrics(run_closed_loop(scenario, AnalyticPlant(scenario), "analytic"),
+                                run_scenario(scenario, "bullet"))
+            relative = m["difference_breakdown"]["relative"]
+            cells.append((100 * m["metrics"][headline(name)]["relative_diff"],
+                          100 * relative["terms"]["load_transfer"]))
+        (lit, lit_share), (weak, weak_share) = cells
+        share = "the load transfer's share is " if name == "accel_frozen_snow" else ""
+        says(f"{lit:+.2f} / {weak:+.2f} %, of which {share}{lit_share:+.2f} / {weak_share:+.2f} %")

@@ -223,6 +223,32 @@ def test_a_batch_across_a_change_is_its_single_runs() -> None:
             np.testing.assert_array_equal(result.trajectory(lane)[name], column, err_msg=name)
 
 
+def test_the_model_estimate_keeps_the_old_grounds_law_and_the_law_its_slip_near() -> None:
+    """The "model" estimate computes H from the law of the ground the run starts on: past the
+    change it is the frozen snow's H at the slip, 6.7 kN more than the literature snow's. The
+    sliding law, robust to a bounded estimation error (the paper's section 2), keeps the slip
+    near its target all the same: measured 0.237 just past the change, 0.219 at 5 s (0.227 on
+    average), where the acceleration estimate holds 0.2 to 1.8e-5."""
+    base = shipped("accel_frozen_snow", True)
+    base = replace(base, initial=replace(base.initial, va=2.0, vt=2.5))
+    for estimator in ("acceleration", "model"):
+        scenario = onto(replace(base, controller=replace(base.controller, estimator=estimator)),
+                        LITERATURE, 3.0)
+        cols = analytic(scenario).trajectory.as_dict()
+        past = cols["distance"] > 3.0 + LENGTH + 1.0
+        assert past.sum() > 1000
+        error = cols["traction_est"][past] - cols["traction"][past]
+        slip = cols["slip"][past]
+        if estimator == "acceleration":
+            assert np.max(np.abs(error)) < 0.01  # N: H = M a + R holds on any ground
+            assert np.max(np.abs(slip - 0.2)) < 1e-4  # measured 1.8e-5, after the crossing
+        else:
+            believed = tractive_force(slip, normal_load(VEHICLE, FROZEN), VEHICLE, FROZEN)
+            np.testing.assert_allclose(cols["traction_est"][past], believed, rtol=1e-12)
+            assert 6000.0 < np.mean(error) < 7500.0
+            assert 0.2 < np.mean(slip) < 0.24 and np.max(np.abs(slip - 0.2)) < 0.045
+
+
 # ---- scenario files and outputs ----------------------------------------------------------------
 def test_the_table_changes_the_ground_of_terrain() -> None:
     """Keys not given keep [terrain]'s values (its preset's and its overrides), a preset
@@ -324,7 +350,7 @@ def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact() -> N
         plant.close()
     print(f"multibody crossing: worst {worst:.3g} over {samples} steps")
     assert samples > 500
-    assert worst < 1e-3
+    assert worst < 1e-4  # as on one ground (test_bullet_plant); measured 4.5e-6
 
 
 #: The other ground of the engine comparisons: frozen snow's shear law, weaker and shallower.
