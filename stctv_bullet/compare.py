@@ -20,7 +20,7 @@ from .results import (
     rms_and_max,
     settling_band,
 )
-from .runner import terrain_change_document
+from .runner import crossing_distances, terrain_change_document
 from .terrain import TerrainModel, normal_load, peak_slip, slip_ratio, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
@@ -240,7 +240,8 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
     from .plots import plot_comparison  # matplotlib: imported by the commands that draw
 
     plot_comparison({e: r.trajectory.as_dict() for e, r in results.items()}, png_path,
-                    f"{scenario.label}: {' vs '.join(engines)}", reference.slip_target)
+                    f"{scenario.label}: {' vs '.join(engines)}", reference.slip_target,
+                    crossing_distances(scenario))
     done(png_path)
     return done.finish()
 

@@ -54,12 +54,37 @@ def boundary_layer_label(t: np.ndarray, s: np.ndarray, phi: np.ndarray, limit: f
     return label
 
 
+def crossing_span(columns: Mapping[str, np.ndarray],
+                  crossing: tuple[float, float]) -> tuple[float, float] | None:
+    """When the contact crossed onto a new ground (s): from the first row whose ``distance``
+    reaches ``crossing[0]`` (m) to the first that reaches ``crossing[1]`` (the run's end if
+    none does); None if the run never reached it."""
+    t, distance = columns["t"], columns["distance"]
+    reached = np.flatnonzero(distance >= crossing[0])
+    if not len(reached):
+        return None
+    passed = np.flatnonzero(distance >= crossing[1])
+    return float(t[reached[0]]), float(t[passed[0]] if len(passed) else t[-1])
+
+
+def _shade_crossing(axes: Sequence, span: tuple[float, float] | None, label: str) -> None:
+    """Grey the time the contact crossed onto the new ground on every axes; the first one's
+    legend names it."""
+    if span is None:
+        return
+    for k, ax in enumerate(axes):
+        ax.axvspan(*span, color="0.6", alpha=0.2, lw=0, label=label if k == 0 else None)
+
+
 def plot_run(
     columns: Mapping[str, np.ndarray],
     path: str | Path,
     title: str,
     slip_target: float,
     peak_slip: float,
+    crossing: tuple[float, float] | None = None,
+    new_peak_slip: float | None = None,
+    new_ground: str = "",
 ) -> None:
     """The run figure: slip vs time (the paper's figure), speeds, torques, S with +-Phi.
 
@@ -76,6 +101,14 @@ def plot_run(
         i_d, drawn as a line (-).
     peak_slip : float
         Slip of the terrain's traction peak, with the run's sign (-).
+    crossing : tuple of float, optional
+        Where the contact crossed onto a second ground (``[terrain_change]``): the distances
+        (m) its front reached the boundary and its rear passed it; the time between is
+        greyed. None: one ground.
+    new_peak_slip : float, optional
+        The second ground's traction peak (-), drawn beside the first.
+    new_ground : str
+        The second ground's name, for the legend.
     """
     t = columns["t"]
     fig = Figure(figsize=(8.0, 10.0))
@@ -85,6 +118,9 @@ def plot_run(
     ax_slip.plot(t, columns["slip"], color="C0", lw=1.5, label="true")
     ax_slip.axhline(slip_target, color="C3", ls="--", lw=1.0, label=f"target i_d = {slip_target:g}")
     ax_slip.axhline(peak_slip, color="C2", ls=":", lw=1.0, label=f"traction peak {peak_slip:.3f}")
+    if new_peak_slip is not None:
+        ax_slip.axhline(new_peak_slip, color="C2", ls="-.", lw=1.0,
+                        label=f"{new_ground or 'new ground'}'s peak {new_peak_slip:.3f}")
     ax_slip.set_ylabel("slip ratio (-)")
     ax_slip.set_title(title)
     ax_slip.legend(loc="best", fontsize=8)
@@ -116,6 +152,10 @@ def plot_run(
     ax_s.set_ylabel("S (m/s)")
     ax_s.set_xlabel("time (s)")
     ax_s.legend(loc="best", fontsize=8)
+    if crossing is not None:
+        _shade_crossing((ax_slip, ax_speed, ax_torque, ax_s), crossing_span(columns, crossing),
+                        f"contact crossing onto {new_ground or 'the new ground'}")
+        ax_slip.legend(loc="best", fontsize=8)
     for ax in (ax_slip, ax_speed, ax_torque, ax_s):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -154,7 +194,8 @@ def plot_terrain(slip: np.ndarray, traction_ratio: np.ndarray, peak: float, peak
 
 
 def plot_comparison(runs: Mapping[str, Mapping[str, np.ndarray]], path: str | Path, title: str,
-                    slip_target: float | Sequence[float | None]) -> None:
+                    slip_target: float | Sequence[float | None],
+                    crossing: tuple[float, float] | None = None) -> None:
     """Overlay of several runs (engines of one scenario, or any written runs): slip, speeds
     and torque, written as a PNG (:func:`comparison_figure`).
 
@@ -167,17 +208,20 @@ def plot_comparison(runs: Mapping[str, Mapping[str, np.ndarray]], path: str | Pa
         Figure title.
     slip_target : float or sequence of float or None
         i_d (-), or the runs' targets (None: unknown); each distinct one is drawn once.
+    crossing : tuple of float, optional
+        As for :func:`plot_run`: greyed over the first run's crossing.
     """
-    _save(comparison_figure(runs, title, slip_target), path)
+    _save(comparison_figure(runs, title, slip_target, crossing), path)
 
 
 def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
-                      slip_target: float | Sequence[float | None]) -> Figure:
+                      slip_target: float | Sequence[float | None],
+                      crossing: tuple[float, float] | None = None) -> Figure:
     """The figure of :func:`plot_comparison`: three axes (slip, speeds, torque) sharing time.
 
     Parameters
     ----------
-    runs, title, slip_target :
+    runs, title, slip_target, crossing :
         As for :func:`plot_comparison`.
     """
     fig = Figure(figsize=(8.0, 8.0))
@@ -196,6 +240,10 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
     ax_speed.set_ylabel("speed (m/s)")
     ax_torque.set_ylabel("torque per sprocket (N m)")
     ax_torque.set_xlabel("time (s)")
+    if crossing is not None and runs:
+        _shade_crossing((ax_slip, ax_speed, ax_torque),
+                        crossing_span(next(iter(runs.values())), crossing),
+                        "contact crossing onto the new ground")
     for ax in (ax_slip, ax_speed, ax_torque):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)

@@ -167,6 +167,15 @@ def prepare_output_dir(path: str | Path, files: Sequence[str] = ()) -> Path:
     return path
 
 
+def crossing_distances(scenario: Scenario) -> tuple[float, float] | None:
+    """The distances (m) at which the front of the contact reaches ``[terrain_change]``'s
+    boundary and its rear passes it, for the figures; None without a change."""
+    change = scenario.terrain_change
+    if change is None:
+        return None
+    return change.distance, change.distance + scenario.vehicle.track_length
+
+
 def terrain_change_document(scenario: Scenario) -> dict[str, Any] | None:
     """``[terrain_change]`` as the results' JSON records it: the distance to the new ground
     (m) and the preset it was built from; None where the ground does not change."""
@@ -236,8 +245,14 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
 
         peak = peak_slip(scenario.vehicle, scenario.terrain)
         sign = -1.0 if scenario.braking else 1.0
+        change = scenario.terrain_change
+        crossing = new_peak = None
+        if change is not None:
+            crossing = crossing_distances(scenario)
+            new_peak = sign * peak_slip(scenario.vehicle, change.terrain)
         plot_run(result.trajectory.as_dict(), plot_path,
                  f"{scenario.label} [{result.engine}]: slip ratio vs time",
-                 result.slip_target, sign * peak)
+                 result.slip_target, sign * peak, crossing, new_peak,
+                 change.preset if change is not None else "")
         done(plot_path)
     return done.finish()

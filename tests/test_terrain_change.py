@@ -320,6 +320,22 @@ def test_the_outputs_name_the_change(tmp_path, capsys) -> None:
         .terrain_change is None
 
 
+def test_the_figures_grey_the_crossing() -> None:
+    """The time greyed in the figures: from the row whose distance reaches the boundary to
+    the one whose distance passes it by a contact length; to the end of a run still
+    crossing; none for a run that never reaches it."""
+    from stctv_bullet.plots import crossing_span
+    from stctv_bullet.runner import crossing_distances
+
+    scenario = onto(shipped("accel_frozen_snow", True), LITERATURE, 2.0, duration=2.5)
+    assert crossing_distances(scenario) == (2.0, 2.0 + LENGTH)
+    assert crossing_distances(shipped("accel_frozen_snow")) is None
+    columns = {"t": np.array([0.0, 1.0, 2.0, 3.0]), "distance": np.array([0.0, 1.9, 2.1, 4.7])}
+    assert crossing_span(columns, (2.0, 2.0 + LENGTH)) == (2.0, 3.0)
+    assert crossing_span(columns, (1.0, 10.0)) == (1.0, 3.0)
+    assert crossing_span(columns, (5.0, 7.67)) is None
+
+
 # ---- the multibody --------------------------------------------------------------------------------
 @pytest.mark.bullet
 def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact() -> None:
