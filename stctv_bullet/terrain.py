@@ -644,6 +644,11 @@ def elastoplastic_shear(j: np.ndarray, origin: np.ndarray, excursion: np.ndarray
     return fraction
 
 
+def _elastic_stiffness(terrain: TerrainParams) -> float:
+    """The hump law's slope at zero, ``d(tau/tau_max)/dj = Kr (1 + a e) / Kw`` (1/m)."""
+    return terrain.kr * (1.0 + hump_coefficient(terrain.kr) * math.e) / terrain.kw
+
+
 def _transport_speed(va: float, vt: float) -> float:
     """The speed c (m/s) at which points pass through the contact: whichever of ``va`` and
     ``vt`` is larger in magnitude, with its sign (:class:`ShearHistory`)."""
@@ -685,6 +690,13 @@ class ShearHistory:
     the hump. Each piece's force is ``(c b l + W tan(phi))`` times
     the mean of ``tau / tau_max`` over it, by the trapezoidal rule between the markers.
 
+    With a second ground ahead (``ahead``; ``[terrain_change]``) the front ``on_new`` metres of
+    the contact lie on it (:meth:`TerrainCrossing.on_new_ground`, given to :meth:`advance` and
+    :meth:`forces_and_uniform`): the markers there shear by its law, and each piece's force
+    takes each ground's strength over the part of the piece on it. The profile ``j`` is the
+    belt's slide whatever lies under it; a marker keeps its elastoplastic state when it slides
+    over the boundary (which only the markers within a slide of it do).
+
     Parameters
     ----------
     edges : sequence of float
@@ -692,15 +704,18 @@ class ShearHistory:
     track_width : float
         Track width b (m).
     terrain : TerrainParams
+    ahead : TerrainParams, optional
+        A second ground ahead; None: one ground.
     """
 
     def __init__(self, edges: list[float] | tuple[float, ...], track_width: float,
-                 terrain: TerrainParams) -> None:
+                 terrain: TerrainParams, ahead: TerrainParams | None = None) -> None:
         self.edges, self.lengths = _pieces(edges, from_front=True)
         self.contact_length = self.edges[-1]
-        #: Distance between the markers that carry the profile (m).
-        self.spacing = min(terrain.kw / SHEAR_MARKERS_PER_KW,
-                           min(self.lengths) / SHEAR_MARKERS_MIN)
+        #: Distance between the markers that carry the profile (m): fine enough for the
+        #: stiffer of the grounds.
+        kw = terrain.kw if ahead is None else min(terrain.kw, ahead.kw)
+        self.spacing = min(kw / SHEAR_MARKERS_PER_KW, min(self.lengths) / SHEAR_MARKERS_MIN)
         # Markers from one spacing before the front to one past the rear cover the contact.
         self._marker_count = math.ceil(self.contact_length / self.spacing) + 3
         self._offsets = np.arange(self._marker_count + 4) * self.spacing  # a margin reversing
@@ -710,7 +725,11 @@ class ShearHistory:
         self._terrain = terrain
         #: The law's slope at zero, d(tau/tau_max)/dj = Kr (1 + a e) / Kw (1/m): the snow's
         #: elastic stiffness on unloading.
-        self.stiffness = terrain.kr * (1.0 + hump_coefficient(terrain.kr) * math.e) / terrain.kw
+        self.stiffness = _elastic_stiffness(terrain)
+        self._ahead = ahead
+        if ahead is not None:
+            self._ahead_stiffness = _elastic_stiffness(ahead)
+            self._ahead_law = lambda j: np.copysign(shear_stress(np.abs(j), 1.0, ahead), j)
         self.set_steady(0.0)
 
     # Rows of the markers' state (one column a marker): displacement, and the elastoplastic
@@ -777,9 +796,10 @@ class ShearHistory:
             fp = np.concatenate((fp, (0.0,)))
         return np.interp(x, xp, fp)
 
-    def advance(self, va: float, vt: float, dt: float) -> None:
+    def advance(self, va: float, vt: float, dt: float, on_new: float = 0.0) -> None:
         """Carry the profile over a step ``dt`` (s) at ground speed ``va`` and track speed
-        ``vt`` (m/s), both held over the step, and update each marker's shear."""
+        ``vt`` (m/s), both held over the step, and update each marker's shear (by the second
+        ground's law in the front ``on_new`` metres of the contact)."""
         slide = (vt - va) * dt
         speed = _transport_speed(va, vt)
         travel = speed * dt
@@ -821,9 +841,21 @@ class ShearHistory:
                 state = state[:, dropped:]
                 first += dropped * spacing
         self.first_marker = first
-        state[self._FRACTION] = elastoplastic_shear(
-            state[self._J], state[self._ORIGIN], state[self._EXCURSION],
-            state[self._AT_EXCURSION], self.stiffness, self._law)
+        if self._ahead is None or on_new <= 0.0:
+            state[self._FRACTION] = elastoplastic_shear(
+                state[self._J], state[self._ORIGIN], state[self._EXCURSION],
+                state[self._AT_EXCURSION], self.stiffness, self._law)
+        else:
+            # Markers ahead of the boundary (the front ones: they are in order) shear on the
+            # new ground; each group's columns of the state are updated in place (views).
+            split = int(np.searchsorted(first + self._offsets[:state.shape[1]], on_new))
+            groups = ((slice(0, split), self._ahead_stiffness, self._ahead_law),
+                      (slice(split, state.shape[1]), self.stiffness, self._law))
+            state[self._FRACTION] = np.concatenate([
+                elastoplastic_shear(state[self._J, markers], state[self._ORIGIN, markers],
+                                    state[self._EXCURSION, markers],
+                                    state[self._AT_EXCURSION, markers], stiffness, law)
+                for markers, stiffness, law in groups if markers.stop > markers.start])
         self._state = state
 
     def equivalent_slip(self) -> float:
@@ -870,10 +902,13 @@ class ShearHistory:
         front = out[0]
         return [value - front for value in out]
 
-    def forces_and_uniform(self, loads: list[float] | tuple[float, ...],
-                           share: float) -> tuple[list[float], float]:
+    def forces_and_uniform(self, loads: list[float] | tuple[float, ...], share: float,
+                           on_new: float = 0.0) -> tuple[list[float], float]:
         """Each piece's force under its load and the uniform reference (N), from the current
-        profile: the same sequences as :meth:`TrackShear.forces_and_uniform` gives for a slip."""
+        profile: the same sequences as :meth:`TrackShear.forces_and_uniform` gives for a slip.
+        With a second ground, its strength acts on the front ``on_new`` metres."""
+        if self._ahead is not None and on_new > 0.0:
+            return self._crossing_forces(loads, share, on_new)
         fractions = self.piece_fractions()
         tan_phi = self._tan_phi
         out = [0.0 if load <= 0.0 else (cohesion + load * tan_phi) * fraction
@@ -884,6 +919,28 @@ class ShearHistory:
                       for load, cohesion, fraction in zip(loads, self._cohesion_force, fractions)
                       if load > 0.0)
         return out, uniform
+
+    def _crossing_forces(self, loads: list[float] | tuple[float, ...], share: float,
+                         on_new: float) -> tuple[list[float], float]:
+        """:meth:`forces_and_uniform` with the front ``on_new`` metres on the second ground:
+        ``sum over parts of (c b + W_k tan(phi) / l_k) int_part tau / tau_max dx``."""
+        boundary = min(on_new, self.contact_length)
+        cuts = sorted({*self.edges, boundary})
+        at = dict(zip(cuts, self._integrals(self._state[self._FRACTION], tuple(cuts))))
+        grounds = ((self._ahead.c, self._ahead.tan_phi), (self._terrain.c, self._tan_phi))
+        width = self.track_width
+
+        def piece_force(k: int, load: float) -> float:
+            start, end = self.edges[k], self.edges[k + 1]
+            parts = ((start, min(end, boundary), grounds[0]), (max(start, boundary), end,
+                                                               grounds[1]))
+            return sum((cohesion * width + load * tan_phi / self.lengths[k]) * (at[b] - at[a])
+                       for a, b, (cohesion, tan_phi) in parts if b > a)
+
+        out = [0.0 if load <= 0.0 else piece_force(k, load) for k, load in enumerate(loads)]
+        if share <= 0.0:
+            return out, 0.0
+        return out, sum(piece_force(k, share) for k, load in enumerate(loads) if load > 0.0)
 
 
 def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:

@@ -134,6 +134,36 @@ def test_the_multibody_pieces_add_up_to_the_crossing() -> None:
         piece_tractive_force(0.2, edges[4], edges[5], loads[4], width, FROZEN), rel=1e-13)
 
 
+def test_the_shear_history_across_the_boundary_settles_on_the_crossing() -> None:
+    """The engine's shear history with a second ground ahead: held at 5 m/s and a slip of 0.2
+    with the boundary at a fixed place in the contact, its pieces settle on the
+    instantaneous crossing's (``CrossingShear``) within its trapezoid resolution (5e-4 of the
+    shear, test_terrain; measured 1.7e-5 to 8.5e-5); onto the same snow it is the one-ground
+    history to rounding."""
+    from stctv_bullet.terrain import ShearHistory
+
+    edges = tuple(k * LENGTH / 5 for k in range(6))
+    weight = normal_load(VEHICLE, FROZEN)
+    loads = [weight / 10.0] * 5
+    for ahead in (FROZEN, LITERATURE):
+        history = ShearHistory(edges, VEHICLE.track_width, FROZEN, ahead)
+        alone = ShearHistory(edges, VEHICLE.track_width, FROZEN)
+        instant = CrossingShear(edges, VEHICLE.track_width, FROZEN, ahead)
+        for on_new in (0.3, 1.3, 2.0, LENGTH):
+            for _ in range(1500):  # a passage and a half through the contact
+                history.advance(5.0, 6.25, 0.001, on_new)
+                alone.advance(5.0, 6.25, 0.001)
+            forces, uniform = history.forces_and_uniform(loads, weight / 10.0, on_new)
+            expected = instant.forces_and_uniform(0.2, loads, weight / 10.0, on_new)[0]
+            assert sum(forces) == pytest.approx(sum(expected), rel=1e-4)
+            for force, reference in zip(forces, expected):
+                assert force == pytest.approx(reference, rel=5e-4)
+            assert uniform == pytest.approx(sum(forces), rel=1e-12)
+            if ahead is FROZEN:
+                one = alone.forces_and_uniform(loads, weight / 10.0)[0]
+                np.testing.assert_allclose(forces, one, rtol=1e-12)
+
+
 # ---- the analytic plant ------------------------------------------------------------------------
 def test_a_change_onto_the_same_ground_changes_nothing() -> None:
     """The crossing's pieces add up to the closed form: onto the same snow the run is the same
@@ -283,23 +313,6 @@ def test_a_bad_terrain_change_is_refused_in_one_line(table: dict, message: str) 
     assert "\n" not in str(err.value)
 
 
-def test_the_shear_history_refuses_a_change_on_the_bullet_engine(tmp_path, capsys) -> None:
-    """The history carries one ground's law along the contact: the bullet engine refuses the
-    pair before it starts, the analytic engine runs it."""
-    from stctv_bullet.cli import main
-
-    path = tmp_path / "history.toml"
-    path.write_text('[scenario]\nduration = 0.05\n[terrain_change]\ndistance = 1.0\n'
-                    '[bullet]\ntrack_shear = "history"\n')
-    assert main(["run", str(path), "--engine", "bullet", "--out", str(tmp_path / "b")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith(f"error: {path}: [bullet] track_shear: \"history\" carries one "
-                          "ground's")
-    assert "\n" not in err
-    assert not (tmp_path / "b").exists()
-    assert main(["run", str(path), "--engine", "analytic", "--out", str(tmp_path / "a")]) == 0
-
-
 def test_the_outputs_name_the_change(tmp_path, capsys) -> None:
     """summary.json records the change, the printed summary shows it, the titles name it."""
     from stctv_bullet.cli import main
@@ -338,14 +351,18 @@ def test_the_figures_grey_the_crossing() -> None:
 
 # ---- the multibody --------------------------------------------------------------------------------
 @pytest.mark.bullet
-def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact() -> None:
+@pytest.mark.parametrize("track_shear", ["relaxation", "history"])
+def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact(
+        track_shear: str) -> None:
     """Hull and tracks held at 5 m/s and a slip of 0.2: as the hull travels over the boundary,
     the multibody's traction, step by step, is the analytic contact's crossing at the hull's
-    distance (its road wheels' pieces cut where the analytic contact is cut)."""
+    distance (its road wheels' pieces cut where the analytic contact is cut), with either
+    model of the shear."""
     from stctv_bullet.plants.bullet import BulletPlant
 
     start = 0.5
     scenario = onto(shipped("accel_frozen_snow", True), LITERATURE, start)
+    scenario = replace(scenario, bullet=replace(scenario.bullet, track_shear=track_shear))
     crossing = TerrainCrossing(VEHICLE, FROZEN, LITERATURE, start)
     plant = BulletPlant(scenario)
     worst, samples = 0.0, 0
@@ -364,9 +381,11 @@ def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact() -> N
                 samples += 1
     finally:
         plant.close()
-    print(f"multibody crossing: worst {worst:.3g} over {samples} steps")
+    print(f"multibody crossing ({track_shear}): worst {worst:.3g} over {samples} steps")
     assert samples > 500
-    assert worst < 1e-4  # as on one ground (test_bullet_plant); measured 4.5e-6
+    # as on one ground (test_bullet_plant); measured 4.5e-6 (relaxation); 2.2e-4 (the history,
+    # its markers within their resolution, 5e-4 of the shear)
+    assert worst < (1e-4 if track_shear == "relaxation" else 5e-4)
 
 
 #: The other ground of the engine comparisons: frozen snow's shear law, weaker and shallower.

@@ -190,7 +190,8 @@ class BulletPlant:
         self._crossing_shear = None if change is None else CrossingShear(
             lay.contact_piece_edges, v.track_width, self._terrain, change.terrain)
         carries_history = self._scenario.bullet.track_shear == "history"
-        self._histories = [ShearHistory(lay.contact_piece_edges, v.track_width, self._terrain)
+        self._histories = [ShearHistory(lay.contact_piece_edges, v.track_width, self._terrain,
+                                        None if change is None else change.terrain)
                            for _ in SIDES] if carries_history else []
         self._sigma = self._scenario.bullet.relaxation_length
         self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
@@ -533,9 +534,11 @@ class BulletPlant:
         kappa = self._kappa
         damped = self._damped_slip
         histories = self._histories
+        # The front of the contact on a second ground (m), from the hull's travel.
+        on_new = 0.0 if self._crossing is None else self._crossing.on_new_ground(self._distance)
         if histories:
             for side, history in enumerate(histories):
-                history.advance(va_side[side], vt_side[side], dt)
+                history.advance(va_side[side], vt_side[side], dt, on_new)
         else:
             for side in (0, 1):
                 new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
@@ -563,15 +566,15 @@ class BulletPlant:
         reference_share = 0.0 if self._uniform_pressure else share
         per_side = self._n_per_side
         if histories:
-            forces, uniform_left = histories[0].forces_and_uniform(loads[:per_side], reference_share)
-            forces_right, uniform_right = histories[1].forces_and_uniform(loads[per_side:],
-                                                                          reference_share)
+            forces, uniform_left = histories[0].forces_and_uniform(loads[:per_side],
+                                                                   reference_share, on_new)
+            forces_right, uniform_right = histories[1].forces_and_uniform(
+                loads[per_side:], reference_share, on_new)
         elif self._crossing is None:
             shear = self._shear.forces_and_uniform
             forces, uniform_left = shear(damped[0], loads[:per_side], reference_share)
             forces_right, uniform_right = shear(damped[1], loads[per_side:], reference_share)
         else:
-            on_new = self._crossing.on_new_ground(self._distance)
             crossing_shear = self._crossing_shear.forces_and_uniform
             forces, uniform_left = crossing_shear(damped[0], loads[:per_side], reference_share,
                                                   on_new)

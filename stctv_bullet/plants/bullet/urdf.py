@@ -501,14 +501,7 @@ def write_urdf(path: Path = ASSET_PATH, vehicle: VehicleParams | None = None) ->
 def check_buildable(scenario: Scenario) -> None:
     """Raise :class:`~stctv_bullet.scenario.ScenarioError` for a scenario whose vehicle the
     bullet engine cannot build (:meth:`VehicleLayout.problems`, the first one), naming its
-    file and ``[vehicle]`` key; the analytic engine, which has no running gear, can run it.
-    Likewise for a ``[terrain_change]`` with the shear history, which models one ground."""
-    if scenario.terrain_change is not None and scenario.bullet.track_shear == "history":
-        raise ScenarioError(scenario.source or "<scenario>",
-                            "\"history\" carries one ground's shear law along the contact, "
-                            "not two: the bullet engine cannot run it with a [terrain_change]; "
-                            "allowed: \"relaxation\" (the analytic engine can run it)",
-                            "bullet", "track_shear", ("terrain_change.distance",))
+    file and ``[vehicle]`` key; the analytic engine, which has no running gear, can run it."""
     problems = VehicleLayout(scenario.vehicle).problems()
     if problems:
         key, problem, related = problems[0]
