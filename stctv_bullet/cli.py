@@ -114,9 +114,9 @@ def _caution(runs: Sequence[Scenario], engines: Sequence[str]) -> None:
     user may not expect (one line, prefixed ``note:``, counting the runs it concerns when
     there are several); the command goes on."""
     from .controller import per_side_caution
-    from .estimators import estimator_caution
+    from .estimators import estimator_caution, terrain_change_caution
 
-    for caution in (estimator_caution, per_side_caution):
+    for caution in (estimator_caution, per_side_caution, terrain_change_caution):
         notes = [note for note in (caution(run, engines) for run in runs) if note is not None]
         if notes:
             count = f"{len(notes)} of {len(runs)} runs: " if len(runs) > 1 else ""
@@ -159,7 +159,7 @@ def _print_summary(result: RunResult) -> None:
         rows.append(("grade", grade, "deg"))
     change = result.scenario.terrain_change
     if change is not None:  # and so does a second ground
-        rows.append(("new ground", change.preset, ""))
+        rows.append(("new ground", change.name(result.scenario.terrain), ""))
         rows.append(("new ground at", change.distance, "m"))
     rows += [
         ("slip target", m["slip_target"], "-"),

@@ -241,7 +241,9 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
 
     plot_comparison({e: r.trajectory.as_dict() for e, r in results.items()}, png_path,
                     f"{scenario.label}: {' vs '.join(engines)}", reference.slip_target,
-                    crossing_distances(scenario))
+                    crossing_distances(scenario),
+                    "" if scenario.terrain_change is None
+                    else scenario.terrain_change.name(scenario.terrain))
     done(png_path)
     return done.finish()
 
@@ -269,6 +271,10 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
         status = document["status"]
         lines.append(f"{document['scenario']}: {reference} ({status[reference]}) and {other} "
                      f"({status[other]}); difference: {other} against {reference}")
+        change = document.get("terrain_change")
+        if change is not None:
+            lines.append(f"  onto {change['name']} from {change['distance']:g} m (the "
+                         "quasi-static load-transfer estimate, of one ground, is not given)")
         lines.append(f"  {'metric':<20} {reference:>10} {other:>10} {'difference':>10}")
         estimate = m.get("load_transfer_estimate") or {}
         for key, values in m["metrics"].items():

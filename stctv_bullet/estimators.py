@@ -85,6 +85,30 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
             '"acceleration" does neither; README, "The estimator near rest")')
 
 
+def terrain_change_caution(scenario: Scenario, engines: Collection[str] = ()) -> str | None:
+    """A one-line note on a ``[terrain_change]`` that does not do what its user may expect
+    (None otherwise): a new ground no different from the first, or a controller whose model
+    of the ground (the ``"model"`` estimate, a ``"peak"`` slip target) is the first ground's
+    throughout, for it knows nothing of the ground ahead. ``engines`` is not used: every
+    engine runs the change alike."""
+    change = scenario.terrain_change
+    if change is None:
+        return None
+    if not change.changed(scenario.terrain):
+        return ("[terrain_change]: the new ground is the same as [terrain] (give it a preset "
+                "or the keys that change); the run is the one-ground run")
+    controller = scenario.controller
+    models = []
+    if controller.enabled and controller.estimator == "model":
+        models.append('estimator = "model"')
+    if controller.enabled and controller.slip_target == "peak":
+        models.append('slip_target = "peak"')
+    if not models:
+        return None
+    return (f"[controller] {' and '.join(models)}: the controller's model is the ground at the "
+            "start throughout, also past the change (README, \"Onto another ground\")")
+
+
 def believed_terrain(controller: ControllerParams, terrain: TerrainParams) -> TerrainParams:
     """The ground in the controller's model of it.
 

@@ -12,7 +12,7 @@ import fractions
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 #: Standard gravity (m/s^2), PHYSICS section 5 (W = M g, g = 9.81).
@@ -205,8 +205,26 @@ class TerrainChange:
     distance: float
     #: The new ground (its ``grade_deg`` is that of ``[terrain]``).
     terrain: TerrainParams
-    #: Name of the preset it was built from.
-    preset: str = "frozen_snow"
+    #: Name of the preset it was built from; "" for one built from the ground at the start.
+    preset: str = ""
+
+    def changed(self, start: TerrainParams) -> dict[str, float]:
+        """The new ground's values that differ from the ground ``start`` (by field name)."""
+        return {f.name: getattr(self.terrain, f.name) for f in fields(TerrainParams)
+                if getattr(self.terrain, f.name) != getattr(start, f.name)}
+
+    def name(self, start: TerrainParams) -> str:
+        """The new ground in a few words, for titles and the printed summary: its preset's
+        name, with the values in which it differs from that preset (or, built from the ground
+        at the start ``start``, those in which it differs from it); "the same ground" for one
+        that does not differ at all."""
+        base = start if not self.preset else replace(TERRAIN_PRESETS[self.preset],
+                                                     grade_deg=self.terrain.grade_deg)
+        values = ", ".join(f"{key} {value:g}" for key, value in
+                           TerrainChange(self.distance, self.terrain).changed(base).items())
+        if self.preset:
+            return f"{self.preset} ({values})" if values else self.preset
+        return values or "the same ground"
 
 
 #: Named vehicle presets.
@@ -441,5 +459,5 @@ class Scenario:
             label += f", {abs(grade):g} deg {'uphill' if grade > 0.0 else 'downhill'}"
         change = self.terrain_change
         if change is not None:
-            label += f", {change.preset} from {change.distance:g} m"
+            label += f", onto {change.name(self.terrain)} from {change.distance:g} m"
         return label

@@ -85,6 +85,7 @@ def plot_run(
     crossing: tuple[float, float] | None = None,
     new_peak_slip: float | None = None,
     new_ground: str = "",
+    start_ground: str = "",
 ) -> None:
     """The run figure: slip vs time (the paper's figure), speeds, torques, S with +-Phi.
 
@@ -107,8 +108,8 @@ def plot_run(
         greyed. None: one ground.
     new_peak_slip : float, optional
         The second ground's traction peak (-), drawn beside the first.
-    new_ground : str
-        The second ground's name, for the legend.
+    new_ground, start_ground : str
+        The second ground's and the first one's names, for the legend.
     """
     t = columns["t"]
     fig = Figure(figsize=(8.0, 10.0))
@@ -117,7 +118,9 @@ def plot_run(
     ax_slip.plot(t, columns["slip_meas"], color="0.7", lw=0.8, label="measured")
     ax_slip.plot(t, columns["slip"], color="C0", lw=1.5, label="true")
     ax_slip.axhline(slip_target, color="C3", ls="--", lw=1.0, label=f"target i_d = {slip_target:g}")
-    ax_slip.axhline(peak_slip, color="C2", ls=":", lw=1.0, label=f"traction peak {peak_slip:.3f}")
+    first_peak = (f"{start_ground or 'first ground'}'s peak" if new_peak_slip is not None
+                  else "traction peak")
+    ax_slip.axhline(peak_slip, color="C2", ls=":", lw=1.0, label=f"{first_peak} {peak_slip:.3f}")
     if new_peak_slip is not None:
         ax_slip.axhline(new_peak_slip, color="C2", ls="-.", lw=1.0,
                         label=f"{new_ground or 'new ground'}'s peak {new_peak_slip:.3f}")
@@ -195,7 +198,7 @@ def plot_terrain(slip: np.ndarray, traction_ratio: np.ndarray, peak: float, peak
 
 def plot_comparison(runs: Mapping[str, Mapping[str, np.ndarray]], path: str | Path, title: str,
                     slip_target: float | Sequence[float | None],
-                    crossing: tuple[float, float] | None = None) -> None:
+                    crossing: tuple[float, float] | None = None, new_ground: str = "") -> None:
     """Overlay of several runs (engines of one scenario, or any written runs): slip, speeds
     and torque, written as a PNG (:func:`comparison_figure`).
 
@@ -210,18 +213,21 @@ def plot_comparison(runs: Mapping[str, Mapping[str, np.ndarray]], path: str | Pa
         i_d (-), or the runs' targets (None: unknown); each distinct one is drawn once.
     crossing : tuple of float, optional
         As for :func:`plot_run`: greyed over the first run's crossing.
+    new_ground : str
+        The second ground's name, for the legend.
     """
-    _save(comparison_figure(runs, title, slip_target, crossing), path)
+    _save(comparison_figure(runs, title, slip_target, crossing, new_ground), path)
 
 
 def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
                       slip_target: float | Sequence[float | None],
-                      crossing: tuple[float, float] | None = None) -> Figure:
+                      crossing: tuple[float, float] | None = None,
+                      new_ground: str = "") -> Figure:
     """The figure of :func:`plot_comparison`: three axes (slip, speeds, torque) sharing time.
 
     Parameters
     ----------
-    runs, title, slip_target, crossing :
+    runs, title, slip_target, crossing, new_ground :
         As for :func:`plot_comparison`.
     """
     fig = Figure(figsize=(8.0, 8.0))
@@ -243,7 +249,7 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
     if crossing is not None and runs:
         _shade_crossing((ax_slip, ax_speed, ax_torque),
                         crossing_span(next(iter(runs.values())), crossing),
-                        "contact crossing onto the new ground")
+                        f"contact crossing onto {new_ground or 'the new ground'}")
     for ax in (ax_slip, ax_speed, ax_torque):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)

@@ -241,11 +241,19 @@ class WrittenRun:
 
     @property
     def label(self) -> str:
-        """``scenario [engine]`` from the summary, else the run's folder or file name."""
+        """``scenario [engine]`` from the summary (with the new ground of a
+        ``[terrain_change]``), else the run's folder or file name."""
         summary = self.summary or {}
         scenario, engine = summary.get("scenario"), summary.get("engine")
         if isinstance(scenario, str) and scenario and isinstance(engine, str):
-            return f"{scenario} [{engine}]"
+            label = f"{scenario} [{engine}]"
+            change = summary.get("terrain_change")
+            if isinstance(change, dict):
+                name, distance = change.get("name"), change.get("distance")
+                if isinstance(name, str) and isinstance(distance, (int, float)) \
+                        and not isinstance(distance, bool):
+                    label += f", onto {name} from {distance:g} m"
+            return label
         resolved = self.path.resolve()
         name = resolved.parent.name if resolved.name == "trajectory.csv" else resolved.name
         # matplotlib leaves a label starting with "_" out of the legend

@@ -15,6 +15,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import __version__
 from .loop import RunResult, run_closed_loop
 from .params import Scenario
@@ -176,13 +178,25 @@ def crossing_distances(scenario: Scenario) -> tuple[float, float] | None:
     return change.distance, change.distance + scenario.vehicle.track_length
 
 
-def terrain_change_document(scenario: Scenario) -> dict[str, Any] | None:
-    """``[terrain_change]`` as the results' JSON records it: the distance to the new ground
-    (m) and the preset it was built from; None where the ground does not change."""
+def terrain_change_document(scenario: Scenario,
+                            columns: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """``[terrain_change]`` as the results' JSON records it (None where the ground does not
+    change): the distance to the new ground (m), the preset it was built from (None: from
+    the ground at the start), the values in which it differs from the ground at the start,
+    its name (:meth:`~stctv_bullet.params.TerrainChange.name`), and, given a run's trajectory ``columns``, when the front of the contact reached the
+    boundary and when its rear passed it (s; None where the run did not get there)."""
     change = scenario.terrain_change
     if change is None:
         return None
-    return {"distance": change.distance, "terrain": change.preset}
+    document: dict[str, Any] = {"distance": change.distance, "preset": change.preset or None,
+                                "changed": change.changed(scenario.terrain),
+                                "name": change.name(scenario.terrain)}
+    if columns is not None:
+        for key, reach in zip(("front_reached_s", "rear_passed_s"),
+                              crossing_distances(scenario)):
+            passed = np.flatnonzero(columns["distance"] >= reach)
+            document[key] = float(columns["t"][passed[0]]) if len(passed) else None
+    return document
 
 
 def summary_document(result: RunResult) -> dict[str, Any]:
@@ -202,7 +216,7 @@ def summary_document(result: RunResult) -> dict[str, Any]:
         "vehicle": scenario.vehicle_preset,
         "terrain": scenario.terrain_preset,
         "grade_deg": scenario.terrain.grade_deg,
-        "terrain_change": terrain_change_document(scenario),
+        "terrain_change": terrain_change_document(scenario, result.trajectory.as_dict()),
         "sensors": "ideal" if scenario.sensors.ideal else f"realistic, seed {scenario.sensors.seed}",
         "traction_control": scenario.controller.enabled,
         "metrics": {k: v for k, v in metrics.items() if k in METRIC_UNITS},
@@ -253,6 +267,7 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
         plot_run(result.trajectory.as_dict(), plot_path,
                  f"{scenario.label} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak, crossing, new_peak,
-                 change.preset if change is not None else "")
+                 change.name(scenario.terrain) if change is not None else "",
+                 scenario.terrain_preset)
         done(plot_path)
     return done.finish()

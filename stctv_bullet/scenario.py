@@ -308,7 +308,8 @@ _RULES: dict[str, _Rule] = {
     # A carrier's rated gradient: 60 % (31 deg) for the M113; frozen snow holds it on far less
     # (tan(grade) below its peak traction over M g, 0.32 at the paper's snow).
     "terrain.grade_deg": _Rule(lambda v: -30 <= v <= 30, ">= -30 and <= 30 deg"),
-    # Ahead of the vehicle or under it from the start (0: the front of the contact is on it).
+    # Ahead of the vehicle (0: the front of the contact is at the boundary at t = 0, and the
+    # whole contact still on the first ground).
     "terrain_change.distance": _NON_NEGATIVE,
     # The plants model forward motion only (PHYSICS section 1: a brake never spins a track back).
     "initial.va": _INITIAL_SPEED,
@@ -510,8 +511,7 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
         sensors=dataclasses.replace(SensorParams(), **values["sensors"]),
         bullet=dataclasses.replace(BulletParams(), **values["bullet"]),
         vehicle_preset=vehicle_preset,
-        terrain_change=_terrain_change(data, values["terrain_change"], terrain, terrain_preset,
-                                       source),
+        terrain_change=_terrain_change(data, values["terrain_change"], terrain, source),
         terrain_preset=terrain_preset,
         source=source,
     )
@@ -520,7 +520,7 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
 
 
 def _terrain_change(data: Mapping, values: dict[str, Any], terrain: TerrainParams,
-                    terrain_preset: str, source: str) -> TerrainChange | None:
+                    source: str) -> TerrainChange | None:
     """The ``[terrain_change]`` table's second ground, None without the table.
 
     Its keys change the ground of ``[terrain]`` (all of it: its preset's values and its
@@ -530,14 +530,14 @@ def _terrain_change(data: Mapping, values: dict[str, Any], terrain: TerrainParam
         return None
     if "distance" not in values:
         raise ScenarioError(source, "missing: where the new ground begins, in m ahead of the "
-                                    "front of the track contact at t = 0; allowed: >= 0",
+                                    "front of the track contact at t = 0 (in the file, or "
+                                    "--set terrain_change.distance=D); allowed: >= 0",
                             "terrain_change", "distance")
     distance = values.pop("distance")
     preset = values.pop("preset", None)
     base = terrain if preset is None else TERRAIN_PRESETS[preset]
     ground = dataclasses.replace(base, **values, grade_deg=terrain.grade_deg)
-    return TerrainChange(distance=distance, terrain=ground,
-                         preset=terrain_preset if preset is None else preset)
+    return TerrainChange(distance=distance, terrain=ground, preset=preset or "")
 
 
 def find_scenario(name_or_path: str) -> Path:
@@ -859,8 +859,11 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         _check_force_terms(vehicle, ground, source, table)
 
     dt = scenario.run.dt
-    per_second, stiffest = max((substeps_at_rest(vehicle, ground, dt) / dt, table)
-                               for table, ground in grounds)
+    per_second, stiffest = 0.0, "terrain"
+    for table, ground in grounds:  # the first of equals: [terrain]
+        rate = substeps_at_rest(vehicle, ground, dt) / dt
+        if not rate <= per_second:  # a NaN too
+            per_second, stiffest = rate, table
     if per_second > MAX_SUBSTEPS_PER_SECOND:
         # The stiffness is the traction's slope over the inertias 1/M + r^2 / (2 Jw): name the
         # one that dominates, as making it heavier is what helps.

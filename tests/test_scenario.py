@@ -153,8 +153,7 @@ def test_every_dataclass_field_is_accepted():
     data["terrain_change"]["distance"] = 5.0
     scenario = scenario_from_dict(data)
     assert scenario.controller == params.ControllerParams()
-    assert scenario.terrain_change == params.TerrainChange(5.0, params.TerrainParams(),
-                                                           "frozen_snow")
+    assert scenario.terrain_change == params.TerrainChange(5.0, params.TerrainParams())
 
 
 def test_range_rules_name_existing_fields():

@@ -32,6 +32,8 @@ from stctv_bullet.terrain import (
 )
 
 FROZEN, LITERATURE = TERRAIN_PRESETS["frozen_snow"], TERRAIN_PRESETS["snow_literature"]
+#: A second ground of frozen snow's shear law, weaker, and shallower: it compacts less.
+WEAKER = replace(FROZEN, c=600.0, phi_deg=15.0, depth=0.05)
 VEHICLE = VehicleParams()
 LENGTH = VEHICLE.track_length
 
@@ -177,12 +179,32 @@ def test_a_change_onto_the_same_ground_changes_nothing() -> None:
                                    rtol=1e-9, atol=1e-9, err_msg=name)
 
 
-@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow_no_tc"])
-def test_eq2_and_energy_across_the_boundary(name: str) -> None:
-    """Across a change from frozen to literature snow, M va' = H - R over the rows and the
-    work of the torques balances the kinetic energy and the losses, as on one ground."""
+def test_a_change_never_reached_is_the_one_ground_run_bit_for_bit() -> None:
+    """A boundary beyond the run's reach (a sweep's baseline) gives the one-ground run's bits,
+    alone and in a batch."""
+    base = shipped("accel_frozen_snow", False)
+    base = replace(base, run=replace(base.run, duration=1.0))
+    far = onto(base, LITERATURE, 1e6)
+    alone = analytic(base).trajectory.as_dict()
+    for name, column in analytic(far).trajectory.as_dict().items():
+        np.testing.assert_array_equal(column, alone[name], err_msg=name)
+    lane = run_batch([far], trajectories=["va", "traction"])
+    np.testing.assert_array_equal(lane.trajectory(0)["va"], alone["va"])
+    np.testing.assert_array_equal(lane.trajectory(0)["traction"], alone["traction"])
+
+
+@pytest.mark.parametrize("name, ground", [("accel_frozen_snow", LITERATURE),
+                                          ("brake_frozen_snow_no_tc", LITERATURE),
+                                          ("accel_frozen_snow", WEAKER)],
+                         ids=["accel-literature", "brake-literature", "accel-weaker"])
+def test_eq2_and_energy_across_the_boundary(name: str, ground) -> None:
+    """Across a change from frozen snow onto another, M va' = H - R over the rows and the
+    work of the torques balances the kinetic energy and the losses, as on one ground. Where
+    the compaction steps (onto the weaker, shallower snow: 413 N less), the tick across the
+    step closes within half the step: the rows' trapezoid takes the mean of R before and after
+    it, the step falls somewhere inside the tick."""
     base = shipped(name, True)
-    scenario = onto(base, LITERATURE, 2.0, duration=2.5)
+    scenario = onto(base, ground, 2.0, duration=2.5)
     result = analytic(scenario)
     cols = result.trajectory.as_dict()
     distance = cols["distance"]
@@ -196,10 +218,17 @@ def test_eq2_and_energy_across_the_boundary(name: str) -> None:
     after_start = t[:-1] > 0.1
     crossing = (distance[:-1] >= 2.0) & (distance[1:] <= 2.0 + LENGTH)
     closure = np.abs(lhs - rhs)
+    step = (distance[:-1] <= 2.0) & (distance[1:] > 2.0)  # the tick the front reaches it
+    assert step.sum() == 1
+    jump = abs(motion_resistance(va[1:][step][0], VEHICLE, FROZEN)
+               - motion_resistance(va[1:][step][0], VEHICLE, ground))
+    # measured 138 N onto the weaker snow (of a 413 N step), 0.0 N onto the literature snow
+    assert closure[step][0] <= 0.5 * jump + 1.5e-4 * np.max(np.abs(h))
+    after_start &= ~step
     print(f"{name}: eq. 2 closure {np.max(closure[after_start]):.3g} N, "
           f"{np.max(closure[crossing]):.3g} N crossing")
-    # the bound of one ground (test_grade), rows of the crossing included; measured 0.68 and
-    # 3.4 N overall, 0.36 and 3.0 N crossing (the braked tracks lock as the contact crosses)
+    # the bound of one ground (test_grade), rows of the crossing included; measured 0.68, 3.0
+    # and 2.0 N overall, 0.36, 3.0 and 0.01 N crossing (the braked tracks lock as it crosses)
     assert crossing.sum() > 100
     assert np.max(closure[after_start]) < 1.5e-4 * np.max(np.abs(h))
     work, balance = energy_balance(cols, scenario.vehicle)
@@ -279,6 +308,24 @@ def test_the_model_estimate_keeps_the_old_grounds_law_and_the_law_its_slip_near(
             assert 0.2 < np.mean(slip) < 0.24 and np.max(np.abs(slip - 0.2)) < 0.045
 
 
+def test_the_acceleration_estimate_keeps_the_old_grounds_compaction() -> None:
+    """``H = M a + R`` needs no shear law, but its R is the controller's model of the ground
+    at the start: past a change of compaction (onto a deeper snow: 2.2 kN more) the estimate
+    is off by the change of R, row by row, and the slip settles off its target (measured
+    1.1e-2 at worst; onto the literature snow, whose compaction is frozen snow's, 1.8e-5)."""
+    deeper = replace(FROZEN, depth=0.3)
+    base = shipped("accel_frozen_snow", True)
+    scenario = onto(replace(base, initial=replace(base.initial, va=2.0, vt=2.5)), deeper, 3.0)
+    cols = analytic(scenario).trajectory.as_dict()
+    past = cols["distance"] > 3.0 + LENGTH + 1.0
+    va = cols["va"][past]
+    change = motion_resistance(va, VEHICLE, FROZEN) - motion_resistance(va, VEHICLE, deeper)
+    assert np.all(change < -2000.0)
+    error = cols["traction_est"][past] - cols["traction"][past]
+    np.testing.assert_allclose(error, change, rtol=1e-6, atol=0.5)
+    assert 1e-3 < np.max(np.abs(cols["slip"][past] - 0.2)) < 0.02
+
+
 # ---- scenario files and outputs ----------------------------------------------------------------
 def test_the_table_changes_the_ground_of_terrain() -> None:
     """Keys not given keep [terrain]'s values (its preset's and its overrides), a preset
@@ -286,10 +333,11 @@ def test_the_table_changes_the_ground_of_terrain() -> None:
     base = {"terrain": {"preset": "snow_literature", "c": 900.0, "grade_deg": 3.0}}
     change = scenario_from_dict({**base, "terrain_change": {"distance": 4.0, "kr": 0.5}})
     assert change.terrain_change == TerrainChange(
-        4.0, replace(LITERATURE, c=900.0, grade_deg=3.0, kr=0.5), "snow_literature")
+        4.0, replace(LITERATURE, c=900.0, grade_deg=3.0, kr=0.5), "")
     preset = scenario_from_dict({**base, "terrain_change": {"distance": 4.0,
                                                             "preset": "frozen_snow"}})
-    assert preset.terrain_change.terrain == replace(FROZEN, grade_deg=3.0)
+    assert preset.terrain_change == TerrainChange(4.0, replace(FROZEN, grade_deg=3.0),
+                                                  "frozen_snow")
     assert scenario_from_dict(base).terrain_change is None
     swept = scenario_from_dict(apply_overrides(base, {"terrain_change.distance": 7}))
     assert swept.terrain_change.distance == 7.0
@@ -314,23 +362,85 @@ def test_a_bad_terrain_change_is_refused_in_one_line(table: dict, message: str) 
 
 
 def test_the_outputs_name_the_change(tmp_path, capsys) -> None:
-    """summary.json records the change, the printed summary shows it, the titles name it."""
+    """summary.json records the change (what differs from the first ground, and when the
+    contact reached and passed the boundary), the printed summary shows it, the titles and
+    the overlay's labels name it; a new ground made of overrides is named by them."""
     from stctv_bullet.cli import main
+    from stctv_bullet.results import read_run
 
     out = tmp_path / "run"
     assert main(["run", "--engine", "analytic", "--set", "terrain_change.distance=1.5",
                  "--set", 'terrain_change.preset="snow_literature"',
-                 "--set", "scenario.duration=0.2", "--out", str(out)]) == 0
+                 "--set", "scenario.duration=2.2", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["terrain_change"] == {"distance": 1.5, "terrain": "snow_literature"}
+    cols = read_run(out).columns
+    reached = float(cols["t"][np.argmax(cols["distance"] >= 1.5)])
+    passed = float(cols["t"][np.argmax(cols["distance"] >= 1.5 + LENGTH)])
+    assert 0.5 < reached < passed < 2.2
+    assert summary["terrain_change"] == {"distance": 1.5, "preset": "snow_literature",
+                                         "changed": {"kw": 0.022}, "name": "snow_literature",
+                                         "front_reached_s": reached, "rear_passed_s": passed}
     assert "  new ground     snow_literature " in printed.splitlines()
     assert f"  {'new ground at':<14} {1.5:>12.4g} m" in printed.splitlines()
+    assert read_run(out).label == "accel_frozen_snow [analytic], onto snow_literature from 1.5 m"
+    # never reached: no times
+    short = tmp_path / "short"
+    assert main(["run", "--engine", "analytic", "--set", "terrain_change.distance=50",
+                 "--set", "terrain_change.c=600", "--set", "scenario.duration=0.2",
+                 "--out", str(short)]) == 0
+    change = json.loads((short / "summary.json").read_text())["terrain_change"]
+    assert change["front_reached_s"] is None and change["rear_passed_s"] is None
+    assert change["changed"] == {"c": 600.0} and change["preset"] is None
     level = shipped("accel_frozen_snow")
     assert onto(level, LITERATURE, 12.0, "snow_literature").label == \
-        "accel_frozen_snow, snow_literature from 12 m"
+        "accel_frozen_snow, onto snow_literature from 12 m"
+    made = scenario_from_dict({"terrain_change": {"distance": 4.0, "c": 600.0, "depth": 0.05}})
+    assert made.label == "unnamed, onto c 600, depth 0.05 from 4 m"
+    assert scenario_from_dict({"terrain_change": {"distance": 4.0, "preset": "snow_literature",
+                                                  "kr": 0.6}}).label == \
+        "unnamed, onto snow_literature (kr 0.6) from 4 m"
     assert analytic(replace(level, run=replace(level.run, duration=0.01))).scenario \
         .terrain_change is None
+
+
+@pytest.mark.parametrize("table, note", [
+    ({"distance": 3.0}, "[terrain_change]: the new ground is the same as [terrain]"),
+    ({"distance": 3.0, "preset": "frozen_snow"}, "[terrain_change]: the new ground is the same"),
+    ({"distance": 3.0, "preset": "snow_literature"}, None),
+])
+def test_a_change_that_changes_nothing_is_noted(table: dict, note: str | None) -> None:
+    from stctv_bullet.estimators import terrain_change_caution
+
+    caution = terrain_change_caution(scenario_from_dict({"terrain_change": table}))
+    if note is None:
+        assert caution is None
+    else:
+        assert caution.startswith(note)
+
+
+def test_the_controllers_model_of_the_first_ground_is_noted(tmp_path, capsys) -> None:
+    """The "model" estimate and a "peak" target keep the first ground: a note says so, and
+    the run goes on; without either, no note."""
+    from stctv_bullet.cli import main
+
+    change = ["--set", "terrain_change.distance=3", "--set",
+              'terrain_change.preset="snow_literature"', "--set", "scenario.duration=0.05"]
+    for extra, note in (([], None),
+                        (["--set", 'controller.slip_target="peak"'], 'slip_target = "peak"'),
+                        (["--set", 'controller.estimator="model"', "--set", "sensors.ideal=true",
+                          "--set", 'controller.slip_target="peak"'],
+                         'estimator = "model" and slip_target = "peak"')):
+        out = tmp_path / f"run{len(extra)}"
+        assert main(["run", "--engine", "analytic", *change, *extra, "--out", str(out)]) == 0
+        notes = [line for line in capsys.readouterr().err.splitlines()
+                 if line.startswith("note:")]
+        if note is None:
+            assert notes == []
+        else:
+            assert len(notes) == 1 and f"[controller] {note}: the controller's model is the " \
+                "ground at the start throughout, also past the change" in notes[0]
+        assert (out / "summary.json").is_file()
 
 
 def test_the_figures_grey_the_crossing() -> None:
@@ -387,9 +497,6 @@ def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact(
     # its markers within their resolution, 5e-4 of the shear)
     assert worst < (1e-4 if track_shear == "relaxation" else 5e-4)
 
-
-#: The other ground of the engine comparisons: frozen snow's shear law, weaker and shallower.
-WEAKER = replace(FROZEN, c=600.0, phi_deg=15.0, depth=0.05)
 
 
 @pytest.mark.bullet
