@@ -539,3 +539,31 @@ def test_the_engines_agree_across_a_change_but_for_the_load_transfer(
     else:
         assert abs(measured - relative["terms"]["load_transfer"]) <= 0.0125
         assert relative["terms"]["load_transfer"] > 0.005  # it is there, and measured
+
+
+@pytest.mark.bullet
+@pytest.mark.parametrize("first, second", [(FROZEN, LITERATURE), (LITERATURE, FROZEN)],
+                         ids=["onto-stiffer", "onto-softer"])
+def test_a_start_from_rest_onto_another_ground_does_not_chatter(first, second) -> None:
+    """The paper's start at 240 Hz with the contact's front at the boundary: the slip crosses
+    onto a ground 11 times stiffer or softer at walking pace, free of chatter (the measure of
+    test_bullet_plant, below twice the stiffer ground's track mode; measured 3 and 4 sign
+    changes a second). The low-speed damping follows the blend of the two grounds'
+    stiffness; tuned to the first ground alone it measured the same here."""
+    from test_bullet_plant import chatter_per_second, track_mode_frequency
+
+    from stctv_bullet.params import RunParams
+    from stctv_bullet.runner import run_scenario
+
+    base = shipped("accel_frozen_snow", True)
+    base = replace(base, terrain=first, run=RunParams(duration=1.0, dt=1.0 / 240.0,
+                                                      control_rate=240.0))
+    scenario = onto(base, second, 0.0)
+    result = run_scenario(scenario, "bullet")
+    assert result.status == "completed"
+    slip, distance = result.trajectory.column("slip"), result.trajectory.column("distance")
+    assert distance[-1] > 0.5  # the crossing is under way at low speed
+    stiffer = max(track_mode_frequency(replace(base, terrain=ground)) for ground in (first, second))
+    measure = chatter_per_second(slip, scenario.run.control_period)
+    print(f"{first.kw} onto {second.kw}: {measure:.0f} sign changes/s (limit {4 * stiffer:.0f})")
+    assert measure < 4.0 * stiffer

@@ -49,6 +49,7 @@ from ...terrain import (
     TrackShear,
     slip_ratio,
 )
+from ..analytic import PlantModel
 from ..base import PlantDivergence, PlantState
 from .engine_import import import_pybullet
 from .slip import critical_slip_damping_time, low_speed_weight, relaxed_slip_step
@@ -198,6 +199,15 @@ class BulletPlant:
         # The history needs no low-speed damping: its shear is no function of a speed ratio.
         self._slip_damping_time = (0.0 if carries_history
                                    else critical_slip_damping_time(self._scenario))
+        # Across a change of ground the track mode's stiffness at zero slip is the blend
+        # (s/L)^2 C_new + (1 - (s/L)^2) C_old of the two grounds' (the shear of a small slip
+        # grows with x along the contact): critical damping follows it (tau_d ~ C^-1/2).
+        self._damping_slopes = None
+        if change is not None and not carries_history:
+            plant_model = PlantModel(v, self._terrain, terrain_change=change)
+            self._damping_slopes = (plant_model.slip_stiffness_at(0.0),
+                                    plant_model.slip_stiffness_at(change.distance
+                                                                  + v.track_length))
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
         # The ground stays the plane z = 0; a grade tilts gravity instead, uphill along the
@@ -540,12 +550,18 @@ class BulletPlant:
             for side, history in enumerate(histories):
                 history.advance(va_side[side], vt_side[side], dt, on_new)
         else:
+            damping_time = self._slip_damping_time
+            if self._damping_slopes is not None and on_new > 0.0:
+                share = (on_new / self._crossing.length) ** 2
+                before, after = self._damping_slopes
+                damping_time = critical_slip_damping_time(
+                    self._scenario, share * after + (1.0 - share) * before)
             for side in (0, 1):
                 new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
                 rate = (new - kappa[side]) / dt
                 kappa[side] = new
                 weight = low_speed_weight(va_side[side], vt_side[side], self._fade_speed)
-                damped[side] = new + self._slip_damping_time * weight * rate
+                damped[side] = new + damping_time * weight * rate
         # The shear F of each wheel acts on the wheel at its contact point: the wheel gets the
         # torque -r_w F that the gears pass to the sprocket (the track's reaction) and passes F
         # on to its arm. The arm gets, as a joint torque, minus the moment of F about its pivot,
