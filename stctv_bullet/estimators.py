@@ -45,7 +45,15 @@ from .params import (
     VehicleParams,
 )
 from .sensors import Measurements
-from .terrain import Number, TerrainModel, _any, _ops, per_element
+from .terrain import (
+    Number,
+    TerrainModel,
+    _any,
+    _ops,
+    compaction_resistance,
+    peak_slip,
+    per_element,
+)
 
 ESTIMATORS = ("acceleration", "model")
 
@@ -87,10 +95,12 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
 
 def terrain_change_caution(scenario: Scenario, engines: Collection[str] = ()) -> str | None:
     """A one-line note on a ``[terrain_change]`` that does not do what its user may expect
-    (None otherwise): a new ground no different from the first, or a controller whose model
-    of the ground (the ``"model"`` estimate, a ``"peak"`` slip target) is the first ground's
-    throughout, for it knows nothing of the ground ahead. ``engines`` is not used: every
-    engine runs the change alike."""
+    (None otherwise): a new ground no different from the first; or a controller whose model
+    of the ground, the first ground's throughout (it knows nothing of the ground ahead), the
+    change makes wrong: the resistance R of its estimate of H where the compaction changes,
+    the shear law of the ``"model"`` estimate where that changes, the slip of a ``"peak"``
+    target where the peak moves. ``engines`` is not used: every engine runs the change
+    alike."""
     change = scenario.terrain_change
     if change is None:
         return None
@@ -98,15 +108,26 @@ def terrain_change_caution(scenario: Scenario, engines: Collection[str] = ()) ->
         return ("[terrain_change]: the new ground is the same as [terrain] (give it a preset "
                 "or the keys that change); the run is the one-ground run")
     controller = scenario.controller
-    models = []
-    if controller.enabled and controller.estimator == "model":
-        models.append('estimator = "model"')
-    if controller.enabled and controller.slip_target == "peak":
-        models.append('slip_target = "peak"')
-    if not models:
+    if not controller.enabled:
         return None
-    return (f"[controller] {' and '.join(models)}: the controller's model is the ground at the "
-            "start throughout, also past the change (README, \"Onto another ground\")")
+    first, new, vehicle = scenario.terrain, change.terrain, scenario.vehicle
+    weight = vehicle.weight * first.grade_cos
+    wrong = []
+    if compaction_resistance(weight, vehicle, first) != compaction_resistance(weight, vehicle,
+                                                                              new):
+        wrong.append("the resistance in its estimate of H")
+    if controller.estimator == "model" and (first.c, first.phi_deg, first.kr, first.kw) != (
+            new.c, new.phi_deg, new.kr, new.kw):
+        wrong.append('the shear law of estimator = "model"')
+    if controller.slip_target == "peak" and peak_slip(vehicle, first) != peak_slip(vehicle,
+                                                                                 new):
+        wrong.append('the slip of slip_target = "peak"')
+    if not wrong:
+        return None
+    return ("[terrain_change]: the controller's model is the ground at the start throughout; "
+            f"past the change {' and '.join(wrong)} "
+            f"{'are' if len(wrong) > 1 else 'is'} the first ground's (README, \"Onto another "
+            "ground\")")
 
 
 def believed_terrain(controller: ControllerParams, terrain: TerrainParams) -> TerrainParams:

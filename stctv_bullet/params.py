@@ -12,7 +12,7 @@ import fractions
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 #: Standard gravity (m/s^2), PHYSICS section 5 (W = M g, g = 9.81).
@@ -218,13 +218,27 @@ class TerrainChange:
         name, with the values in which it differs from that preset (or, built from the ground
         at the start ``start``, those in which it differs from it); "the same ground" for one
         that does not differ at all."""
-        base = start if not self.preset else replace(TERRAIN_PRESETS[self.preset],
-                                                     grade_deg=self.terrain.grade_deg)
-        values = ", ".join(f"{key} {value:g}" for key, value in
-                           TerrainChange(self.distance, self.terrain).changed(base).items())
-        if self.preset:
-            return f"{self.preset} ({values})" if values else self.preset
-        return values or "the same ground"
+        if self.preset in TERRAIN_PRESETS:
+            return ground_name(self.terrain, self.preset)
+        return _differences(self.terrain, start) or "the same ground"
+
+
+def _differences(ground: TerrainParams, base: TerrainParams) -> str:
+    """``"key value, ..."`` of the fields in which ``ground`` differs from ``base``, the slope
+    aside, each value in its shortest exact form; "" where none does."""
+    def shortest(value: float) -> str:
+        text = repr(float(value))
+        return text.removesuffix(".0")
+
+    return ", ".join(f"{f.name} {shortest(getattr(ground, f.name))}" for f in fields(ground)
+                     if f.name != "grade_deg" and getattr(ground, f.name) != getattr(base, f.name))
+
+
+def ground_name(ground: TerrainParams, preset: str) -> str:
+    """A ground built from a preset in a few words: the preset's name, with the values in
+    which it differs from it (``snow_literature (kr 0.6)``); the slope is left out."""
+    values = _differences(ground, TERRAIN_PRESETS[preset])
+    return f"{preset} ({values})" if values else preset
 
 
 #: Named vehicle presets.

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .loop import RunResult, run_closed_loop
-from .params import Scenario
+from .params import Scenario, ground_name
 from .plants.base import Plant
 from .results import (
     COLUMN_DESCRIPTIONS,
@@ -268,6 +268,6 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
                  f"{scenario.label} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak, crossing, new_peak,
                  change.name(scenario.terrain) if change is not None else "",
-                 scenario.terrain_preset)
+                 ground_name(scenario.terrain, scenario.terrain_preset))
         done(plot_path)
     return done.finish()

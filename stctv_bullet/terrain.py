@@ -847,10 +847,13 @@ class ShearHistory:
                 state[self._AT_EXCURSION], self.stiffness, self._law)
         else:
             # Markers ahead of the boundary (the front ones: they are in order) shear on the
-            # new ground; each group's columns of the state are updated in place (views).
-            split = int(np.searchsorted(first + self._offsets[:state.shape[1]], on_new))
+            # new ground, all of them once the whole contact is on it (the last ones lie past
+            # the rear); each group's columns of the state are updated in place (views).
+            count = state.shape[1]
+            split = count if on_new >= length else int(np.searchsorted(
+                first + self._offsets[:count], on_new))
             groups = ((slice(0, split), self._ahead_stiffness, self._ahead_law),
-                      (slice(split, state.shape[1]), self.stiffness, self._law))
+                      (slice(split, count), self.stiffness, self._law))
             state[self._FRACTION] = np.concatenate([
                 elastoplastic_shear(state[self._J, markers], state[self._ORIGIN, markers],
                                     state[self._EXCURSION, markers],
@@ -926,7 +929,28 @@ class ShearHistory:
         ``sum over parts of (c b + W_k tan(phi) / l_k) int_part tau / tau_max dx``."""
         boundary = min(on_new, self.contact_length)
         cuts = sorted({*self.edges, boundary})
-        at = dict(zip(cuts, self._integrals(self._state[self._FRACTION], tuple(cuts))))
+        values = self._state[self._FRACTION]
+        at = dict(zip(cuts, self._integrals(values, tuple(cuts))))
+        # The shear fraction jumps between two laws at the boundary; the trapezoid would
+        # spread the jump over the markers' segment across it. There each side keeps its own
+        # marker's value instead, up to the boundary (where the laws are one, no jump).
+        positions = self.marker_x
+        split = int(np.searchsorted(positions, boundary))
+        laws_differ = (self._ahead.kw, self._ahead.kr) != (self._terrain.kw, self._terrain.kr)
+        if laws_differ and boundary < self.contact_length and 0 < split < len(values):
+            x0, x1 = positions[split - 1], positions[split]
+            f0, f1 = values.item(split - 1), values.item(split)
+
+            def linear(x: float) -> float:  # the trapezoid's integral from x0 to x <= x1
+                return (x - x0) * (f0 + 0.5 * (f1 - f0) * (x - x0) / (x1 - x0))
+
+            def held(x: float) -> float:
+                return f0 * (min(x, boundary) - x0) + f1 * max(x - boundary, 0.0)
+
+            for cut in cuts:
+                if cut > x0:
+                    end = min(cut, x1)
+                    at[cut] += held(end) - linear(end)
         grounds = ((self._ahead.c, self._ahead.tan_phi), (self._terrain.c, self._tan_phi))
         width = self.track_width
 

@@ -41,7 +41,7 @@ LENGTH = VEHICLE.track_length
 def onto(scenario: Scenario, ground, distance: float, preset: str = "", **run_fields) -> Scenario:
     """The scenario with a second ground from ``distance`` (m) on, and other run fields."""
     ground = replace(ground, grade_deg=scenario.terrain.grade_deg)
-    return replace(scenario, terrain_change=TerrainChange(distance, ground, preset or "custom"),
+    return replace(scenario, terrain_change=TerrainChange(distance, ground, preset),
                    run=replace(scenario.run, **run_fields))
 
 
@@ -139,31 +139,70 @@ def test_the_multibody_pieces_add_up_to_the_crossing() -> None:
 def test_the_shear_history_across_the_boundary_settles_on_the_crossing() -> None:
     """The engine's shear history with a second ground ahead: held at 5 m/s and a slip of 0.2
     with the boundary at a fixed place in the contact, its pieces settle on the
-    instantaneous crossing's (``CrossingShear``) within its trapezoid resolution (5e-4 of the
-    shear, test_terrain; measured 1.7e-5 to 8.5e-5); onto the same snow it is the one-ground
-    history to rounding."""
+    instantaneous crossing's (``CrossingShear``) within its markers' resolution (5e-4 of a
+    piece's shear, test_terrain; measured up to 1.9e-4 on frozen snow's coarser markers,
+    1.7e-5 on the literature snow's; their sum within 2.5e-6 to 1.8e-5), the boundary on a
+    marker or between two; onto the same snow it is the one-ground history to rounding."""
     from stctv_bullet.terrain import ShearHistory
 
     edges = tuple(k * LENGTH / 5 for k in range(6))
     weight = normal_load(VEHICLE, FROZEN)
     loads = [weight / 10.0] * 5
-    for ahead in (FROZEN, LITERATURE):
-        history = ShearHistory(edges, VEHICLE.track_width, FROZEN, ahead)
-        alone = ShearHistory(edges, VEHICLE.track_width, FROZEN)
-        instant = CrossingShear(edges, VEHICLE.track_width, FROZEN, ahead)
-        for on_new in (0.3, 1.3, 2.0, LENGTH):
-            for _ in range(1500):  # a passage and a half through the contact
+    for ahead in (FROZEN, LITERATURE, WEAKER, replace(LITERATURE, kr=0.3)):
+        for on_new in (0.3, 1.30031, 2.0, LENGTH):
+            history = ShearHistory(edges, VEHICLE.track_width, FROZEN, ahead)
+            alone = ShearHistory(edges, VEHICLE.track_width, FROZEN)
+            instant = CrossingShear(edges, VEHICLE.track_width, FROZEN, ahead)
+            for _ in range(700):  # a passage and a half through the contact at 6.25 m/s
                 history.advance(5.0, 6.25, 0.001, on_new)
-                alone.advance(5.0, 6.25, 0.001)
+                if ahead is FROZEN:
+                    alone.advance(5.0, 6.25, 0.001)
             forces, uniform = history.forces_and_uniform(loads, weight / 10.0, on_new)
             expected = instant.forces_and_uniform(0.2, loads, weight / 10.0, on_new)[0]
-            assert sum(forces) == pytest.approx(sum(expected), rel=1e-4)
+            assert sum(forces) == pytest.approx(sum(expected), rel=5e-5)
             for force, reference in zip(forces, expected):
                 assert force == pytest.approx(reference, rel=5e-4)
             assert uniform == pytest.approx(sum(forces), rel=1e-12)
             if ahead is FROZEN:
                 one = alone.forces_and_uniform(loads, weight / 10.0)[0]
                 np.testing.assert_allclose(forces, one, rtol=1e-12)
+
+
+def test_the_shear_history_wholly_on_the_new_ground_is_its_one_ground_history() -> None:
+    """Once the contact is wholly on the new ground, the history with a ground ahead is the
+    new ground's own history (same markers): its shear law, its elastic unloading and its
+    strength, through a drop of slip, braking to rest, rocking and reversing; the markers'
+    state bit for bit, the forces to rounding."""
+    from stctv_bullet.terrain import ShearHistory
+
+    edges = tuple(k * LENGTH / 5 for k in range(6))
+    weight = normal_load(VEHICLE, FROZEN)
+    loads = [9000.0, 10000.0, 11000.0, 12000.0, 13000.0]
+    for ahead in (LITERATURE, replace(LITERATURE, c=600.0, phi_deg=15.0)):
+        crossing = ShearHistory(edges, VEHICLE.track_width, FROZEN, ahead)
+        new = ShearHistory(edges, VEHICLE.track_width, ahead)
+        assert crossing.spacing == new.spacing  # the literature snow's finer markers
+        distance, start = 0.0, 0.2
+        # drive onto it: the boundary enters at the front and passes the rear, then one more
+        # passage carries out the markers that slid back over it
+        while distance < start + 2.0 * LENGTH:
+            on_new = min(max(distance - start, 0.0), LENGTH)
+            crossing.advance(5.0, 6.25, 0.002, on_new)
+            new.advance(5.0, 6.25, 0.002)
+            distance += 0.01
+        speeds = ([(5.0, 5.5)] * 100 + [(5.0, 4.0)] * 100  # the slip drops: unloading
+                  + [(max(5.0 - 0.03 * k, 0.0), 0.0) for k in range(200)]  # braked to rest
+                  + [(0.0, 0.02 * (-1) ** (k // 25)) for k in range(200)]  # rocking
+                  + [(-0.5, -0.6)] * 100 + [(1.0, 1.3)] * 100)  # reversing, then on
+        for step, (va, vt) in enumerate(speeds):
+            crossing.advance(va, vt, 0.002, LENGTH)
+            new.advance(va, vt, 0.002)
+            np.testing.assert_array_equal(crossing._state, new._state)
+            if step % 20 == 0:
+                forces, uniform = crossing.forces_and_uniform(loads, weight / 10.0, LENGTH)
+                one, one_uniform = new.forces_and_uniform(loads, weight / 10.0)
+                np.testing.assert_allclose(forces, one, rtol=1e-12, atol=1e-9)
+                assert uniform == pytest.approx(one_uniform, rel=1e-12, abs=1e-9)
 
 
 # ---- the analytic plant ------------------------------------------------------------------------
@@ -419,28 +458,46 @@ def test_a_change_that_changes_nothing_is_noted(table: dict, note: str | None) -
         assert caution.startswith(note)
 
 
-def test_the_controllers_model_of_the_first_ground_is_noted(tmp_path, capsys) -> None:
-    """The "model" estimate and a "peak" target keep the first ground: a note says so, and
-    the run goes on; without either, no note."""
+@pytest.mark.parametrize("table, controller, wrong", [
+    ({"preset": "snow_literature"}, {}, None),
+    ({"preset": "snow_literature"}, {"slip_target": "peak"}, 'the slip of slip_target = "peak" is'),
+    ({"preset": "snow_literature"}, {"estimator": "model"},
+     'the shear law of estimator = "model" is'),
+    ({"preset": "snow_literature"}, {"estimator": "model", "slip_target": "peak"},
+     'the shear law of estimator = "model" and the slip of slip_target = "peak" are'),
+    ({"c": 600.0}, {"slip_target": "peak"}, None),  # the peak's slip does not move
+    ({"depth": 0.3}, {}, "the resistance in its estimate of H is"),
+    ({"depth": 0.3, "preset": "snow_literature"}, {"estimator": "model", "enabled": False}, None),
+])
+def test_the_controllers_model_of_the_first_ground_is_noted(table: dict, controller: dict,
+                                                            wrong: str | None) -> None:
+    """Where the change makes the controller's model of the first ground wrong, a note says
+    which part; not where it does not, nor without traction control."""
+    from stctv_bullet.estimators import terrain_change_caution
+
+    scenario = scenario_from_dict({"terrain_change": {"distance": 3.0, **table},
+                                   "controller": controller})
+    note = terrain_change_caution(scenario)
+    if wrong is None:
+        assert note is None
+    else:
+        assert note == ("[terrain_change]: the controller's model is the ground at the start "
+                        f"throughout; past the change {wrong} the first ground's (README, "
+                        '"Onto another ground")')
+
+
+def test_the_notes_reach_the_command_line(tmp_path, capsys) -> None:
+    """The note is one line on standard error and the run goes on."""
     from stctv_bullet.cli import main
 
-    change = ["--set", "terrain_change.distance=3", "--set",
-              'terrain_change.preset="snow_literature"', "--set", "scenario.duration=0.05"]
-    for extra, note in (([], None),
-                        (["--set", 'controller.slip_target="peak"'], 'slip_target = "peak"'),
-                        (["--set", 'controller.estimator="model"', "--set", "sensors.ideal=true",
-                          "--set", 'controller.slip_target="peak"'],
-                         'estimator = "model" and slip_target = "peak"')):
-        out = tmp_path / f"run{len(extra)}"
-        assert main(["run", "--engine", "analytic", *change, *extra, "--out", str(out)]) == 0
-        notes = [line for line in capsys.readouterr().err.splitlines()
-                 if line.startswith("note:")]
-        if note is None:
-            assert notes == []
-        else:
-            assert len(notes) == 1 and f"[controller] {note}: the controller's model is the " \
-                "ground at the start throughout, also past the change" in notes[0]
-        assert (out / "summary.json").is_file()
+    out = tmp_path / "run"
+    assert main(["run", "--engine", "analytic", "--set", "terrain_change.distance=3",
+                 "--set", 'terrain_change.preset="snow_literature"',
+                 "--set", 'controller.slip_target="peak"', "--set", "scenario.duration=0.05",
+                 "--out", str(out)]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
+    assert len(notes) == 1 and 'the slip of slip_target = "peak" is the first' in notes[0]
+    assert (out / "summary.json").is_file()
 
 
 def test_the_figures_grey_the_crossing() -> None:

@@ -544,7 +544,8 @@ class BulletPlant:
         kappa = self._kappa
         damped = self._damped_slip
         histories = self._histories
-        # The front of the contact on a second ground (m), from the hull's travel.
+        # The front of the contact on a second ground (m), from the hull's travel at the start
+        # of the step (first order in dt, as the shear and resistance are from its start).
         on_new = 0.0 if self._crossing is None else self._crossing.on_new_ground(self._distance)
         if histories:
             for side, history in enumerate(histories):
