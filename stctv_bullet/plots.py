@@ -76,9 +76,8 @@ def _shade_crossing(axes: Sequence, span: tuple[float, float] | None, label: str
         ax.axvspan(*span, color="0.6", alpha=0.2, lw=0, label=label if k == 0 else None)
 
 
-def plot_run(
+def run_figure(
     columns: Mapping[str, np.ndarray],
-    path: str | Path,
     title: str,
     slip_target: float,
     peak_slip: float,
@@ -86,16 +85,15 @@ def plot_run(
     new_peak_slip: float | None = None,
     new_ground: str = "",
     start_ground: str = "",
-) -> None:
-    """The run figure: slip vs time (the paper's figure), speeds, torques, S with +-Phi.
+) -> Figure:
+    """The run figure: slip vs time (the paper's figure), speeds, the traction and the
+    controller's estimate of it with the resistance, torques, S with +-Phi.
 
     Parameters
     ----------
     columns : mapping of str to ndarray
-        Trajectory columns (``t, slip, slip_meas, va, vt, va_meas, vt_meas, torque_cmd, torque,
-        s, phi``).
-    path : str or Path
-        PNG file to write (atomically).
+        Trajectory columns (``t, slip, slip_meas, va, vt, va_meas, vt_meas, traction,
+        traction_est, resistance, torque_cmd, torque, s, phi``; ``distance`` for a crossing).
     title : str
         Figure title.
     slip_target : float
@@ -112,8 +110,8 @@ def plot_run(
         The second ground's and the first one's names, for the legend.
     """
     t = columns["t"]
-    fig = Figure(figsize=(8.0, 10.0))
-    ax_slip, ax_speed, ax_torque, ax_s = fig.subplots(4, 1, sharex=True)
+    fig = Figure(figsize=(8.0, 12.0))
+    ax_slip, ax_speed, ax_force, ax_torque, ax_s = fig.subplots(5, 1, sharex=True)
 
     ax_slip.plot(t, columns["slip_meas"], color="0.7", lw=0.8, label="measured")
     ax_slip.plot(t, columns["slip"], color="C0", lw=1.5, label="true")
@@ -134,6 +132,14 @@ def plot_run(
     ax_speed.plot(t, columns["vt_meas"], color="C1", ls=":", lw=0.8, label="vt measured")
     ax_speed.set_ylabel("speed (m/s)")
     ax_speed.legend(loc="best", fontsize=8)
+
+    # What the law works from: H against its estimate (the acceleration's or the model's).
+    ax_force.plot(t, columns["traction_est"] / 1e3, color="0.6", lw=0.8, label="H estimated")
+    ax_force.plot(t, columns["traction"] / 1e3, color="C0", label="H (traction)")
+    ax_force.plot(t, columns["resistance"] / 1e3, color="C2", ls="--", lw=1.0,
+                  label="R (resistance)")
+    ax_force.set_ylabel("force, both tracks (kN)")
+    ax_force.legend(loc="best", fontsize=8)
 
     ax_torque.plot(t, columns["torque_cmd"], color="0.6", lw=0.8, label="command")
     if "torque_left" in columns:  # [controller] per_side: each sprocket its own torque
@@ -156,13 +162,24 @@ def plot_run(
     ax_s.set_xlabel("time (s)")
     ax_s.legend(loc="best", fontsize=8)
     if crossing is not None:
-        _shade_crossing((ax_slip, ax_speed, ax_torque, ax_s), crossing_span(columns, crossing),
+        _shade_crossing((ax_slip, ax_speed, ax_force, ax_torque, ax_s),
+                        crossing_span(columns, crossing),
                         f"contact crossing onto {new_ground or 'the new ground'}")
         ax_slip.legend(loc="best", fontsize=8)
-    for ax in (ax_slip, ax_speed, ax_torque, ax_s):
+    for ax in (ax_slip, ax_speed, ax_force, ax_torque, ax_s):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    _save(fig, path)
+    return fig
+
+
+def plot_run(columns: Mapping[str, np.ndarray], path: str | Path, title: str,
+             slip_target: float, peak_slip: float,
+             crossing: tuple[float, float] | None = None, new_peak_slip: float | None = None,
+             new_ground: str = "", start_ground: str = "") -> None:
+    """:func:`run_figure` written as a PNG to ``path`` (atomically); the other arguments are
+    :func:`run_figure`'s."""
+    _save(run_figure(columns, title, slip_target, peak_slip, crossing, new_peak_slip,
+                     new_ground, start_ground), path)
 
 
 def plot_terrain(slip: np.ndarray, traction_ratio: np.ndarray, peak: float, peak_ratio: float,

@@ -1,4 +1,5 @@
-"""The run plot's S panel: its axes follow S, and the +-Phi legend says where the layer went."""
+"""The run plot: its S panel's axes follow S, the +-Phi legend says where the layer went, and
+its traction panel draws H against the controller's estimate."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import analytic_run
-from stctv_bullet.plots import boundary_layer_label, s_axis_limit
+from stctv_bullet.plots import boundary_layer_label, run_figure, s_axis_limit
 
 
 def test_a_layer_within_the_panel_is_labelled_plainly() -> None:
@@ -54,3 +55,20 @@ def test_the_acceleration_run_layer_tends_to_eta_over_lam(name: str, controlled:
     largest = float(match.group(1))
     assert 0.999 * asymptote <= largest <= asymptote
     assert label.endswith("S' = -lam S") == controlled
+
+
+def test_the_run_figure_shows_the_traction_and_its_estimate() -> None:
+    """The third panel draws H, the controller's estimate of it and R, in kN, from the
+    trajectory's columns (realistic sensors: the estimate differs from H)."""
+    result = analytic_run("accel_frozen_snow", False)
+    columns = result.trajectory.as_dict()
+    figure = run_figure(columns, "title", 0.2, 0.2)
+    axes = figure.get_axes()
+    assert [ax.get_ylabel() for ax in axes] == [
+        "slip ratio (-)", "speed (m/s)", "force, both tracks (kN)", "torque per sprocket (N m)",
+        "S (m/s)"]
+    lines = {line.get_label(): line.get_ydata() for line in axes[2].get_lines()}
+    np.testing.assert_array_equal(lines["H (traction)"], columns["traction"] / 1e3)
+    np.testing.assert_array_equal(lines["H estimated"], columns["traction_est"] / 1e3)
+    np.testing.assert_array_equal(lines["R (resistance)"], columns["resistance"] / 1e3)
+    assert np.max(np.abs(columns["traction_est"] - columns["traction"])) > 100.0
