@@ -40,18 +40,22 @@ def main() -> None:
     for target in [*targets, None]:
         name = "accel_frozen_snow" if target is not None else "accel_frozen_snow_no_tc"
         path = find_scenario(name)
-        for ground in ("alone", "onto"):
+        for course in ("alone", "onto"):
             data = read_scenario_dict(path)
             data["scenario"]["duration"] = duration
             if target is not None:
                 data["controller"]["slip_target"] = target
-            if ground == "onto":
+            if course == "onto":
                 data["terrain_change"] = {"distance": CHANGE_DISTANCE,
                                           "preset": "snow_literature"}
             runs.append(scenario_from_dict(data, str(path)))
-            keys.append((target, ground))
-    speeds = {key: summary["final_speed"]
-              for key, summary in zip(keys, run_batch(runs).summaries)}
+            keys.append((target, course))
+    speeds = {}
+    for key, summary in zip(keys, run_batch(runs).summaries):
+        if summary["status"] != "completed":  # an end this table does not expect: say which
+            raise SystemExit(f"{key}: {summary['status']} at {summary['duration']:.2f} s: "
+                             f"{summary['reason']}")
+        speeds[key] = summary["final_speed"]
     scenario = runs[0]
     vehicle, weight = scenario.vehicle, normal_load(scenario.vehicle, scenario.terrain)
     frozen, literature = scenario.terrain, TERRAIN_PRESETS["snow_literature"]

@@ -249,10 +249,10 @@ def run_batch(
 
     Scenarios of the same time base (``scenario.duration``, ``dt``, ``control_rate``),
     sensor kind (``sensors.ideal``) and with or without a ``[terrain_change]`` are integrated
-    as one group; groups run one after the
-    other. Everything else may differ from run to run: vehicle, terrain, initial state,
-    driver torque (driving and braking runs mixed), controller (on/off, gains, slip target or
-    "peak", estimator), sensor parameters and seed.
+    as one group; groups run one after the other. Everything else may differ from run to run:
+    vehicle, terrain (and where a second ground begins and what it is), initial state, driver
+    torque (driving and braking runs mixed), controller (on/off, gains, slip target or "peak",
+    estimator), sensor parameters and seed.
 
     Parameters
     ----------
@@ -504,6 +504,8 @@ class _Group:
         self.vehicle = stack_params([s.vehicle for s in scenarios])
         self.terrain = stack_params([s.terrain for s in scenarios])
         changes = [s.terrain_change for s in scenarios]
+        # The new ground stacked as the first is; its preset, a label that may differ from
+        # run to run, is not physics (stack_params would refuse a string that differs).
         self.terrain_change = None if changes[0] is None else dataclasses.replace(
             stack_params(changes, skip=("terrain", "preset")),
             terrain=stack_params([change.terrain for change in changes]))

@@ -51,6 +51,7 @@ from .terrain import (
     _any,
     _ops,
     compaction_resistance,
+    normal_load,
     peak_slip,
     per_element,
 )
@@ -111,7 +112,7 @@ def terrain_change_caution(scenario: Scenario, engines: Collection[str] = ()) ->
     if not controller.enabled:
         return None
     first, new, vehicle = scenario.terrain, change.terrain, scenario.vehicle
-    weight = vehicle.weight * first.grade_cos
+    weight = normal_load(vehicle, first)
     wrong = []
     if compaction_resistance(weight, vehicle, first) != compaction_resistance(weight, vehicle,
                                                                               new):

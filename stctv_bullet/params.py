@@ -190,6 +190,10 @@ TERRAIN_PRESETS: dict[str, TerrainParams] = {
     "snow_literature": TerrainParams(kw=0.022),
 }
 
+#: Named vehicle presets.
+VEHICLE_PRESETS: dict[str, VehicleParams] = {"m113": VehicleParams()}
+
+
 @dataclass(frozen=True)
 class TerrainChange:
     """A second ground ahead of the vehicle (``[terrain_change]``): the classic test of a
@@ -236,13 +240,12 @@ def _differences(ground: TerrainParams, base: TerrainParams) -> str:
 
 def ground_name(ground: TerrainParams, preset: str) -> str:
     """A ground built from a preset in a few words: the preset's name, with the values in
-    which it differs from it (``snow_literature (kr 0.6)``); the slope is left out."""
+    which it differs from it (``snow_literature (kr 0.6)``); the slope is left out. A name
+    that is no preset's (a scenario built in Python) is given as it is."""
+    if preset not in TERRAIN_PRESETS:
+        return preset
     values = _differences(ground, TERRAIN_PRESETS[preset])
     return f"{preset} ({values})" if values else preset
-
-
-#: Named vehicle presets.
-VEHICLE_PRESETS: dict[str, VehicleParams] = {"m113": VehicleParams()}
 
 
 @dataclass(frozen=True)

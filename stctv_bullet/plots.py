@@ -9,10 +9,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .results import atomic_write_bytes
+from .results import atomic_write_bytes, time_reached
 
 #: Metadata left out of the PNG so that the same run gives the same bytes.
 _PNG_METADATA = {"Software": None}
@@ -59,15 +60,15 @@ def crossing_span(columns: Mapping[str, np.ndarray],
     """When the contact crossed onto a new ground (s): from the first row whose ``distance``
     reaches ``crossing[0]`` (m) to the first that reaches ``crossing[1]`` (the run's end if
     none does); None if the run never reached it."""
-    t, distance = columns["t"], columns["distance"]
-    reached = np.flatnonzero(distance >= crossing[0])
-    if not len(reached):
+    reached = time_reached(columns, crossing[0])
+    if reached is None:
         return None
-    passed = np.flatnonzero(distance >= crossing[1])
-    return float(t[reached[0]]), float(t[passed[0]] if len(passed) else t[-1])
+    passed = time_reached(columns, crossing[1])
+    return reached, float(columns["t"][-1]) if passed is None else passed
 
 
-def _shade_crossing(axes: Sequence, span: tuple[float, float] | None, label: str) -> None:
+def _shade_crossing(axes: Sequence[Axes], span: tuple[float, float] | None,
+                    label: str) -> None:
     """Grey the time the contact crossed onto the new ground on every axes; the first one's
     legend names it."""
     if span is None:
@@ -99,7 +100,7 @@ def run_figure(
     slip_target : float
         i_d, drawn as a line (-).
     peak_slip : float
-        Slip of the terrain's traction peak, with the run's sign (-).
+        Slip of the (first) ground's traction peak, with the run's sign (-).
     crossing : tuple of float, optional
         Where the contact crossed onto a second ground (``[terrain_change]``): the distances
         (m) its front reached the boundary and its rear passed it; the time between is
@@ -229,7 +230,7 @@ def plot_comparison(runs: Mapping[str, Mapping[str, np.ndarray]], path: str | Pa
     slip_target : float or sequence of float or None
         i_d (-), or the runs' targets (None: unknown); each distinct one is drawn once.
     crossing : tuple of float, optional
-        As for :func:`plot_run`: greyed over the first run's crossing.
+        As for :func:`run_figure`: greyed over the first run's crossing.
     new_ground : str
         The second ground's name, for the legend.
     """

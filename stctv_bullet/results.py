@@ -7,7 +7,7 @@ import math
 import os
 import tempfile
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -137,6 +137,13 @@ def format_number(x: float) -> str:
     if math.isfinite(x):
         return orjson.dumps(x).decode()
     return "nan" if x != x else "inf" if x > 0.0 else "-inf"
+
+
+def time_reached(columns: Mapping[str, np.ndarray], distance: float) -> float | None:
+    """The time (s) of the first row whose ``distance`` column reaches ``distance`` (m); None
+    where no row does (a run that stopped, ended or was stopped before)."""
+    reached = np.flatnonzero(columns["distance"] >= distance)
+    return float(columns["t"][reached[0]]) if len(reached) else None
 
 
 class Trajectory:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ from .results import (
     atomic_write_text,
     json_text,
     settling_band,
+    time_reached,
 )
 from .terrain import peak_slip
 
@@ -178,13 +179,14 @@ def crossing_distances(scenario: Scenario) -> tuple[float, float] | None:
     return change.distance, change.distance + scenario.vehicle.track_length
 
 
-def terrain_change_document(scenario: Scenario,
-                            columns: dict[str, Any] | None = None) -> dict[str, Any] | None:
+def terrain_change_document(scenario: Scenario, columns: Mapping[str, np.ndarray] | None = None,
+                            ) -> dict[str, Any] | None:
     """``[terrain_change]`` as the results' JSON records it (None where the ground does not
     change): the distance to the new ground (m), the preset it was built from (None: from
     the ground at the start), the values in which it differs from the ground at the start,
-    its name (:meth:`~stctv_bullet.params.TerrainChange.name`), and, given a run's trajectory ``columns``, when the front of the contact reached the
-    boundary and when its rear passed it (s; None where the run did not get there)."""
+    its name (:meth:`~stctv_bullet.params.TerrainChange.name`), and, given a run's trajectory
+    ``columns``, when the front of the contact reached the boundary and when its rear passed
+    it (s; None where the run did not get there)."""
     change = scenario.terrain_change
     if change is None:
         return None
@@ -194,8 +196,7 @@ def terrain_change_document(scenario: Scenario,
     if columns is not None:
         for key, reach in zip(("front_reached_s", "rear_passed_s"),
                               crossing_distances(scenario)):
-            passed = np.flatnonzero(columns["distance"] >= reach)
-            document[key] = float(columns["t"][passed[0]]) if len(passed) else None
+            document[key] = time_reached(columns, reach)
     return document
 
 
@@ -268,6 +269,7 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
                  f"{scenario.label} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak, crossing, new_peak,
                  change.name(scenario.terrain) if change is not None else "",
-                 ground_name(scenario.terrain, scenario.terrain_preset))
+                 ground_name(scenario.terrain, scenario.terrain_preset)
+                 if change is not None else "")
         done(plot_path)
     return done.finish()

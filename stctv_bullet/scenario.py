@@ -382,7 +382,7 @@ _TABLES: dict[str, tuple[type, dict[str, type]]] = {
 }
 
 #: Tables whose keys take the range rules of another table's.
-_RULES_OF = {"terrain_change": "terrain"}
+_RULES_OF: dict[str, str] = {"terrain_change": "terrain"}
 
 #: Keys of a table's dataclass that the table refuses, with the reason.
 _NOT_IN_TABLE: dict[tuple[str, str], str] = {

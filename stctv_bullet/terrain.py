@@ -644,6 +644,11 @@ def elastoplastic_shear(j: np.ndarray, origin: np.ndarray, excursion: np.ndarray
     return fraction
 
 
+def _shear_fraction(j: np.ndarray, terrain: TerrainParams) -> np.ndarray:
+    """``tau / tau_max`` (-) of :func:`shear_stress`, odd in the displacement ``j`` (m)."""
+    return np.copysign(shear_stress(np.abs(j), 1.0, terrain), j)
+
+
 def _elastic_stiffness(terrain: TerrainParams) -> float:
     """The hump law's slope at zero, ``d(tau/tau_max)/dj = Kr (1 + a e) / Kw`` (1/m)."""
     return terrain.kr * (1.0 + hump_coefficient(terrain.kr) * math.e) / terrain.kw
@@ -704,6 +709,7 @@ class ShearHistory:
     track_width : float
         Track width b (m).
     terrain : TerrainParams
+        The ground at the start.
     ahead : TerrainParams, optional
         A second ground ahead; None: one ground.
     """
@@ -729,7 +735,7 @@ class ShearHistory:
         self._ahead = ahead
         if ahead is not None:
             self._ahead_stiffness = _elastic_stiffness(ahead)
-            self._ahead_law = lambda j: np.copysign(shear_stress(np.abs(j), 1.0, ahead), j)
+            self._ahead_law = lambda j: _shear_fraction(j, ahead)
         self.set_steady(0.0)
 
     # Rows of the markers' state (one column a marker): displacement, and the elastoplastic
@@ -739,7 +745,8 @@ class ShearHistory:
     def set_steady(self, slip: float, forward: bool = True) -> None:
         """Put the profile at its steady state for a slip ``i`` (-), each point loaded on the
         law: ``j = i x`` moving forward (points entering at the front), ``j = i (L - x)``
-        reversing (entering at the rear)."""
+        reversing (entering at the rear). The fractions are the first ground's law, also
+        past a boundary ahead, until the next :meth:`advance` puts each marker on its own."""
         #: Position of the first marker behind the front (m); the markers follow it
         #: :attr:`spacing` apart, from the front (or from a spacing before it, reversing) to a
         #: spacing past the rear.
@@ -758,8 +765,8 @@ class ShearHistory:
         self.set_steady((vt - va) / abs(speed) if speed != 0.0 else 0.0, forward=speed >= 0.0)
 
     def _law(self, j: np.ndarray) -> np.ndarray:
-        """``tau / tau_max`` (-) of :func:`shear_stress`, odd in the displacement ``j`` (m)."""
-        return np.copysign(shear_stress(np.abs(j), 1.0, self._terrain), j)
+        """``tau / tau_max`` (-) of the first ground at the displacements ``j`` (m)."""
+        return _shear_fraction(j, self._terrain)
 
     def _fresh(self, j: np.ndarray) -> np.ndarray:
         """The state of markers just loaded from rest to ``j`` (m); their fraction is the
@@ -1230,7 +1237,9 @@ def _uniform_piece(slip: Number, x_start: Number, x_end: Number,
     uniform pressure (N): ``sign(i) (strength per metre) [I(u1) - I(u0)] Kw / |i|``.
 
     Over the whole contact it is :meth:`TerrainModel.traction` (to rounding); at zero slip and
-    on a piece of no length it is 0.
+    on a piece of no length it is 0. It is :func:`_piece_force`'s last step written with the
+    strength per metre of contact instead of a piece's load and length, whose pressure, load
+    over length, a piece of no length (a boundary at the contact's end) would make 0/0.
     """
     per_length, inv_kw, kr, hump_half = terms
     abs_slip = xp.abs(slip)
@@ -1244,14 +1253,14 @@ class TerrainCrossing:
     """The contact of both tracks crossing from one ground onto another (``[terrain_change]``).
 
     The boundary is square to the heading, ``start`` metres ahead of the front of the contact
-    at t = 0. Once the vehicle has travelled ``distance`` past it less than the contact
-    length L, the front ``s = distance - start`` of each contact is on the new ground and the
+    at t = 0. While ``0 < distance - start < L`` (``distance`` travelled, L the contact
+    length), the front ``s = distance - start`` of each contact is on the new ground and the
     rest on the old one. The shear displacement along the contact stays ``j = |i| x``, for it
     is the belt's slide over whatever lies under it; each part shears by its own ground's law
     under the uniform pressure of eq. 2, so the traction is the sum of two
     :func:`piece_tractive_force` pieces and moves from one ground's H(i) to the other's as the
     contact passes the boundary (the multibody cuts its road wheels' pieces the same way,
-    :class:`TrackShear`). The compaction resistance is the work of making the rut, done at the
+    :class:`CrossingShear`). The compaction resistance is the work of making the rut, done at the
     front of the contact: it is the new ground's from the moment the front reaches it. The
     running gear and the air do not change.
 

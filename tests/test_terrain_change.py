@@ -516,7 +516,7 @@ def test_the_figures_grey_the_crossing() -> None:
     assert crossing_span(columns, (5.0, 7.67)) is None
 
 
-# ---- the multibody --------------------------------------------------------------------------------
+# ---- the multibody -----------------------------------------------------------------------------
 @pytest.mark.bullet
 @pytest.mark.parametrize("track_shear", ["relaxation", "history"])
 def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact(
@@ -550,10 +550,8 @@ def test_the_multibody_on_the_dynamometer_crosses_as_the_analytic_contact(
         plant.close()
     print(f"multibody crossing ({track_shear}): worst {worst:.3g} over {samples} steps")
     assert samples > 500
-    # as on one ground (test_bullet_plant); measured 4.5e-6 (relaxation); 2.2e-4 (the history,
-    # its markers within their resolution, 5e-4 of the shear)
-    assert worst < (1e-4 if track_shear == "relaxation" else 5e-4)
-
+    # as on one ground (test_bullet_plant); measured 4.5e-6 (relaxation), 7.6e-6 (history)
+    assert worst < 5e-5
 
 
 @pytest.mark.bullet

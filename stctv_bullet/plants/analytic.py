@@ -68,6 +68,12 @@ class PlantModel:
         ``r / Jw`` (1/(kg m)): how one sprocket's torque speeds its track up.
     grade_acceleration : float or ndarray
         ``g sin(grade)`` (m/s^2): how the slope slows the vehicle (0 on level ground).
+    slip_stiffness : float or ndarray
+        dH/di at zero slip (N), the traction curve's steepest slope; where the ground
+        changes, the larger of the two grounds' (:meth:`slip_stiffness_at`: where the
+        contact is).
+    drag_stiffness : float or ndarray
+        ``2 (0.5 rho Cd A) / M`` (1/m): the air drag's stiffness per unit speed.
     """
 
     __slots__ = ("terrain", "crossing", "xp", "mass", "r", "b2", "b3", "grade_acceleration",
@@ -97,7 +103,7 @@ class PlantModel:
         self.slip_stiffness = self.terrain.traction(probe) / SLOPE_PROBE_SLIP
         if self.crossing is not None:
             # Across the boundary the slope lies between the two grounds' (a sum of pieces);
-            # slip_stiffness is the most it is anywhere (:meth:`slip_stiffness_at`, where).
+            # slip_stiffness is the most it is anywhere, slip_stiffness_at where it is.
             self._stiffness_before = self.slip_stiffness
             self._stiffness_after = self.crossing.after.traction(probe) / SLOPE_PROBE_SLIP
             self.slip_stiffness = self.xp.maximum(self._stiffness_before,

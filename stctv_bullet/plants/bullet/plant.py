@@ -20,6 +20,10 @@ choice):
   belt (``terrain.ShearHistory``), which needs neither.
 - Ground speed for the slip: the hull's centre-of-mass velocity along the heading (the hull's x
   axis projected on the ground), corrected per side by yaw rate x half gauge.
+- A second ground ahead (``[terrain_change]``): the hull's travel places the road wheels'
+  pieces of the contact against the boundary; a piece the boundary cuts shears on both grounds
+  (``terrain.CrossingShear``, or the history's markers on each ground's law), and the
+  compaction is the ground's under the front of the contact (``terrain.TerrainCrossing``).
 
 Test rigs (:meth:`BulletPlant.suspend_in_air`, :meth:`BulletPlant.hold_speeds`) serve the tests.
 
@@ -188,11 +192,11 @@ class BulletPlant:
         change = self._scenario.terrain_change
         self._crossing = None if change is None else TerrainCrossing(
             v, self._terrain, change.terrain, change.distance)
-        self._crossing_shear = None if change is None else CrossingShear(
-            lay.contact_piece_edges, v.track_width, self._terrain, change.terrain)
         carries_history = self._scenario.bullet.track_shear == "history"
+        self._crossing_shear = None if change is None or carries_history else CrossingShear(
+            lay.contact_piece_edges, v.track_width, self._terrain, change.terrain)
         self._histories = [ShearHistory(lay.contact_piece_edges, v.track_width, self._terrain,
-                                        None if change is None else change.terrain)
+                                        ahead=None if change is None else change.terrain)
                            for _ in SIDES] if carries_history else []
         self._sigma = self._scenario.bullet.relaxation_length
         self._uniform_pressure = self._scenario.bullet.contact_pressure == "uniform"
@@ -204,10 +208,8 @@ class BulletPlant:
         # grows with x along the contact): critical damping follows it (tau_d ~ C^-1/2).
         self._damping_slopes = None
         if change is not None and not carries_history:
-            plant_model = PlantModel(v, self._terrain, terrain_change=change)
-            self._damping_slopes = (plant_model.slip_stiffness_at(0.0),
-                                    plant_model.slip_stiffness_at(change.distance
-                                                                  + v.track_length))
+            self._damping_slopes = (PlantModel(v, self._terrain).slip_stiffness,
+                                    PlantModel(v, change.terrain).slip_stiffness)
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
         # The ground stays the plane z = 0; a grade tilts gravity instead, uphill along the
