@@ -622,3 +622,22 @@ def test_a_start_from_rest_onto_another_ground_does_not_chatter(first, second) -
     measure = chatter_per_second(slip, scenario.run.control_period)
     print(f"{first.kw} onto {second.kw}: {measure:.0f} sign changes/s (limit {4 * stiffer:.0f})")
     assert measure < 4.0 * stiffer
+
+
+def test_a_ground_named_in_python_is_named_as_given(tmp_path) -> None:
+    """A scenario built in Python may name its ground as it likes: the run is written, the
+    figures and the summary name it as given (a preset's name gets what differs from it)."""
+    from stctv_bullet.params import ground_name
+    from stctv_bullet.runner import prepare_output_dir, run_scenario, write_run
+
+    level = shipped("accel_frozen_snow", True)
+    for scenario in (replace(level, terrain_preset="my_snow", run=replace(level.run,
+                                                                          duration=0.05)),
+                     onto(replace(level, terrain_preset="my_snow"), LITERATURE, 0.0,
+                          duration=0.05)):
+        out = prepare_output_dir(tmp_path / f"run{scenario.terrain_change is not None}")
+        write_run(run_scenario(scenario, "analytic"), out)
+        assert (out / "plot.png").is_file()
+    assert ground_name(FROZEN, "my_snow") == "my_snow"
+    assert ground_name(replace(FROZEN, kw=0.022), "frozen_snow") == "frozen_snow (kw 0.022)"
+    assert ground_name(replace(FROZEN, grade_deg=5.0), "frozen_snow") == "frozen_snow"
