@@ -241,21 +241,33 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
                       slip_target: float | Sequence[float | None],
                       crossing: tuple[float, float] | None = None,
                       new_ground: str = "") -> Figure:
-    """The figure of :func:`plot_comparison`: three axes (slip, speeds, torque) sharing time.
+    """The figure of :func:`plot_comparison`: axes sharing time for the slip, the speeds, the
+    traction (where a run has its column: the engines differ in it by the load transfer) and
+    the torque.
 
     Parameters
     ----------
     runs, title, slip_target, crossing, new_ground :
         As for :func:`plot_comparison`.
     """
-    fig = Figure(figsize=(8.0, 8.0))
-    ax_slip, ax_speed, ax_torque = fig.subplots(3, 1, sharex=True)
+    with_traction = any("traction" in cols for cols in runs.values())
+    fig = Figure(figsize=(8.0, 10.0 if with_traction else 8.0))
+    if with_traction:
+        ax_slip, ax_speed, ax_force, ax_torque = fig.subplots(4, 1, sharex=True)
+        axes = (ax_slip, ax_speed, ax_force, ax_torque)
+    else:
+        ax_slip, ax_speed, ax_torque = fig.subplots(3, 1, sharex=True)
+        axes = (ax_slip, ax_speed, ax_torque)
     for k, (label, cols) in enumerate(runs.items()):
         color = f"C{k}"
         ax_slip.plot(cols["t"], cols["slip"], color=color, label=label)
         ax_speed.plot(cols["t"], cols["va"], color=color, label=f"{label} va")
         ax_speed.plot(cols["t"], cols["vt"], color=color, ls="--", label=f"{label} vt")
+        if with_traction and "traction" in cols:
+            ax_force.plot(cols["t"], cols["traction"] / 1e3, color=color, label=label)
         ax_torque.plot(cols["t"], cols["torque"], color=color, label=label)
+    if with_traction:
+        ax_force.set_ylabel("traction H, both tracks (kN)")
     targets = [slip_target] if isinstance(slip_target, (int, float)) else slip_target
     for target in dict.fromkeys(t for t in targets if t is not None):
         ax_slip.axhline(target, color="0.3", ls=":", label=f"i_d = {target:g}")
@@ -265,10 +277,9 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
     ax_torque.set_ylabel("torque per sprocket (N m)")
     ax_torque.set_xlabel("time (s)")
     if crossing is not None and runs:
-        _shade_crossing((ax_slip, ax_speed, ax_torque),
-                        crossing_span(next(iter(runs.values())), crossing),
+        _shade_crossing(axes, crossing_span(next(iter(runs.values())), crossing),
                         f"contact crossing onto {new_ground or 'the new ground'}")
-    for ax in (ax_slip, ax_speed, ax_torque):
+    for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()

@@ -72,3 +72,20 @@ def test_the_run_figure_shows_the_traction_and_its_estimate() -> None:
     np.testing.assert_array_equal(lines["H estimated"], columns["traction_est"] / 1e3)
     np.testing.assert_array_equal(lines["R (resistance)"], columns["resistance"] / 1e3)
     assert np.max(np.abs(columns["traction_est"] - columns["traction"])) > 100.0
+
+
+def test_the_comparison_figure_overlays_the_traction_where_runs_have_it() -> None:
+    """The overlay draws each run's traction (kN) in a panel of its own, the engines'
+    difference by the load transfer; runs without the column (another tool's) get none."""
+    from stctv_bullet.plots import comparison_figure
+
+    columns = analytic_run("accel_frozen_snow", True).trajectory.as_dict()
+    figure = comparison_figure({"a": columns, "b": columns}, "title", 0.2)
+    axes = figure.get_axes()
+    assert [ax.get_ylabel() for ax in axes] == [
+        "slip ratio (-)", "speed (m/s)", "traction H, both tracks (kN)",
+        "torque per sprocket (N m)"]
+    for line in axes[2].get_lines():
+        np.testing.assert_array_equal(line.get_ydata(), columns["traction"] / 1e3)
+    bare = {name: columns[name] for name in ("t", "va", "vt", "slip", "torque")}
+    assert len(comparison_figure({"a": bare}, "title", 0.2).get_axes()) == 3
