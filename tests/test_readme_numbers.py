@@ -318,9 +318,9 @@ def test_the_change_of_ground_closed_forms() -> None:
     across = np.linspace(0.0, vehicle.track_length, 26701)  # 0.1 mm apart
     ratio = np.array([crossing.traction(0.2, s) for s in across]) / weight
     says(f"whose traction peaks at {peak_slip(vehicle, literature):.3f} slip")
-    says(f"it goes from {ratio[0]:.3f} W over {ratio.max():.3f} W "
-         f"({across[np.argmax(ratio)]:.2f} m of the contact across")
-    says(f"to {ratio[-1]:.3f} W")
+    says(f"it rises from {ratio[0]:.3f} W to a peak of {ratio.max():.3f} W when "
+         f"{across[np.argmax(ratio)]:.2f} m of the contact is across")
+    says(f"then falls to {ratio[-1]:.3f} W")
 
 
 @pytest.mark.slow
@@ -368,5 +368,6 @@ def test_the_two_engines_across_a_change() -> None:
             cells.append((100 * m["metrics"][headline(name)]["relative_diff"],
                           100 * relative["terms"]["load_transfer"]))
         (lit, lit_share), (weak, weak_share) = cells
-        share = "the load transfer's share is " if name == "accel_frozen_snow" else ""
-        says(f"{lit:+.2f} / {weak:+.2f} %, of which {share}{lit_share:+.2f} / {weak_share:+.2f} %")
+        metric = "final speed" if name == "accel_frozen_snow" else "stopping distance"
+        says(f"| `{name}` {metric} | {lit:+.2f} % | {weak:+.2f} % |")
+        says(f"| of it, the load transfer alone | {lit_share:+.2f} % | {weak_share:+.2f} % |")
