@@ -124,8 +124,8 @@ def load_transfer_estimate(reference: RunResult) -> dict[str, Any]:
     where its traction controller holds the slip),
     :func:`stctv_bullet.load_transfer.traction_with_load_transfer` gives the traction with the
     wheel loads of a pitched hull. Its change of the net force ``H - R - M g sin(grade)``
-    changes the acceleration, and so the final speed of a drive in proportion, and the stopping distance of
-    a braking run in inverse proportion.
+    changes the acceleration, and so the final speed of a drive in proportion, and the
+    stopping distance of a braking run in inverse proportion.
 
     Returns
     -------
@@ -355,7 +355,8 @@ def difference_breakdown(reference: RunResult, other: RunResult,
     Both vehicles obey ``M dv/dt = H - R - M g sin(grade)`` (the multibody's hull up to its
     running gear's own momentum; the slope's pull is the same on both), so over the rows both
     runs cover the speed difference is the initial one plus the impulse of the force
-    difference over M, and the distance difference the time integral of that. The force difference splits exactly, through the other run's
+    difference over M, and the distance difference the time integral of that. The force
+    difference splits exactly, through the other run's
     ``traction_uniform`` column (what its own slips would give on the paper's uniform
     pressure), into:
 

@@ -214,8 +214,7 @@ class TerrainChange:
 
     def changed(self, start: TerrainParams) -> dict[str, float]:
         """The new ground's values that differ from the ground ``start`` (by field name)."""
-        return {f.name: getattr(self.terrain, f.name) for f in fields(TerrainParams)
-                if getattr(self.terrain, f.name) != getattr(start, f.name)}
+        return _changed_values(self.terrain, start)
 
     def name(self, start: TerrainParams) -> str:
         """The new ground in a few words, for titles and the printed summary: its preset's
@@ -227,15 +226,18 @@ class TerrainChange:
         return _differences(self.terrain, start) or "the same ground"
 
 
+def _changed_values(ground: TerrainParams, base: TerrainParams) -> dict[str, float]:
+    """The values of ``ground`` that differ from ``base``, by field name."""
+    return {f.name: getattr(ground, f.name) for f in fields(TerrainParams)
+            if getattr(ground, f.name) != getattr(base, f.name)}
+
+
 def _differences(ground: TerrainParams, base: TerrainParams) -> str:
     """``"key value, ..."`` of the fields in which ``ground`` differs from ``base``, the slope
     aside, each value in its shortest exact form; "" where none does."""
-    def shortest(value: float) -> str:
-        text = repr(float(value))
-        return text.removesuffix(".0")
-
-    return ", ".join(f"{f.name} {shortest(getattr(ground, f.name))}" for f in fields(ground)
-                     if f.name != "grade_deg" and getattr(ground, f.name) != getattr(base, f.name))
+    return ", ".join(f"{key} {repr(float(value)).removesuffix('.0')}"
+                     for key, value in _changed_values(ground, base).items()
+                     if key != "grade_deg")
 
 
 def ground_name(ground: TerrainParams, preset: str) -> str:

@@ -549,9 +549,7 @@ class TrackShear:
             With equal pieces all loaded it costs one piece evaluation: equal pressure
             telescopes into one piece over the whole contact.
         """
-        abs_slip = slip if slip >= 0.0 else -slip
-        sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
-        scale = abs_slip * self._inv_kw
+        sign, scale = self._sign_and_scale(slip)
         kr, hump_half = self._kr, self._hump_half
         integrals = [_shear_integral(scale * x, kr, hump_half, math) for x in self.edges]
         width, cohesion, tan_phi = self.track_width, self._cohesion, self._tan_phi
@@ -575,12 +573,15 @@ class TrackShear:
                 for k, (load, length) in enumerate(zip(loads, self.lengths)) if load > 0.0)
         return out, uniform
 
+    def _sign_and_scale(self, slip: float) -> tuple[float, float]:
+        """``sign(i)`` and ``|i| / Kw`` (1/m) of a slip (-), on plain floats."""
+        sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
+        return sign, (slip if slip >= 0.0 else -slip) * self._inv_kw
+
     def part_force(self, slip: float, x_start: float, x_end: float, load: float) -> float:
         """Tractive force (N) of the contact between ``x_start`` and ``x_end`` behind its
         front (m) under ``load`` (N), as :func:`piece_tractive_force` on this snow."""
-        abs_slip = slip if slip >= 0.0 else -slip
-        sign = 1.0 if slip > 0.0 else -1.0 if slip < 0.0 else 0.0
-        scale = abs_slip * self._inv_kw
+        sign, scale = self._sign_and_scale(slip)
         kr, hump_half = self._kr, self._hump_half
         change = (_shear_integral(scale * x_end, kr, hump_half, math)
                   - _shear_integral(scale * x_start, kr, hump_half, math))
@@ -1393,17 +1394,14 @@ class CrossingShear:
 
     def _forces(self, slip: float, loads: list[float] | tuple[float, ...],
                 on_new: float) -> list[float]:
-        ahead = self.after.forces(slip, loads)
-        behind = self.before.forces(slip, loads)
+        """Each piece's force (N): the sum of its parts on each ground, each part carrying
+        the wheel's load in proportion to its length (a wheel off the ground: none)."""
         out = []
-        for k, (load, start, end) in enumerate(zip(loads, self.edges, self.edges[1:])):
-            if load <= 0.0 or end <= on_new:
-                out.append(ahead[k])
-            elif start >= on_new:
-                out.append(behind[k])
-            else:
-                share_ahead = (on_new - start) / (end - start)
-                out.append(self.after.part_force(slip, start, on_new, load * share_ahead)
-                           + self.before.part_force(slip, on_new, end,
-                                                    load * (1.0 - share_ahead)))
+        for load, start, end in zip(loads, self.edges, self.edges[1:]):
+            if load <= 0.0:
+                out.append(0.0)
+                continue
+            parts = ((self.after, start, min(end, on_new)), (self.before, max(start, on_new), end))
+            out.append(sum(ground.part_force(slip, a, b, load * ((b - a) / (end - start)))
+                           for ground, a, b in parts if b > a))
         return out

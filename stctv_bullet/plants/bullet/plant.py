@@ -205,11 +205,12 @@ class BulletPlant:
                                    else critical_slip_damping_time(self._scenario))
         # Across a change of ground the track mode's stiffness at zero slip is the blend
         # (s/L)^2 C_new + (1 - (s/L)^2) C_old of the two grounds' (the shear of a small slip
-        # grows with x along the contact): critical damping follows it (tau_d ~ C^-1/2).
-        self._damping_slopes = None
+        # grows with x along the contact): critical damping follows it, tau_d ~ C^-1/2, so
+        # tau_d = tau_d,old / sqrt(1 + (s/L)^2 (C_new / C_old - 1)).
+        self._stiffness_ratio = None
         if change is not None and not carries_history:
-            self._damping_slopes = (PlantModel(v, self._terrain).slip_stiffness,
-                                    PlantModel(v, change.terrain).slip_stiffness)
+            self._stiffness_ratio = (PlantModel(v, change.terrain).slip_stiffness
+                                     / PlantModel(v, self._terrain).slip_stiffness)
         self._fade_speed = self._scenario.bullet.low_speed_damping_speed
         self._gear_error_limit = self._scenario.bullet.gear_error_max
         # The ground stays the plane z = 0; a grade tilts gravity instead, uphill along the
@@ -554,11 +555,9 @@ class BulletPlant:
                 history.advance(va_side[side], vt_side[side], dt, on_new)
         else:
             damping_time = self._slip_damping_time
-            if self._damping_slopes is not None and on_new > 0.0:
+            if self._stiffness_ratio is not None and on_new > 0.0:
                 share = (on_new / self._crossing.length) ** 2
-                before, after = self._damping_slopes
-                damping_time = critical_slip_damping_time(
-                    self._scenario, share * after + (1.0 - share) * before)
+                damping_time /= math.sqrt(1.0 + share * (self._stiffness_ratio - 1.0))
             for side in (0, 1):
                 new = relaxed_slip_step(kappa[side], va_side[side], vt_side[side], dt, sigma)
                 rate = (new - kappa[side]) / dt

@@ -59,21 +59,19 @@ def low_speed_weight(va: float, vt: float, fade_speed: float) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * speed / fade_speed))
 
 
-def critical_slip_damping_time(scenario: Scenario, slip_stiffness: float | None = None) -> float:
+def critical_slip_damping_time(scenario: Scenario) -> float:
     """Time constant ``tau_d = 2 / omega`` (s) that critically damps the track mode at rest.
 
     ``omega^2 = C / (sigma m)``: C is one side's traction slope dH/dkappa at zero slip under
-    half the normal load, M g cos(grade) (``PlantModel.slip_stiffness``, or the given
-    ``slip_stiffness`` of both tracks, N), m the reduced mass of one side's track (Jw / r^2)
-    against half the vehicle (M / 2). Zero when ``sigma`` is zero.
+    half the normal load, M g cos(grade) (``PlantModel.slip_stiffness``), m the reduced mass
+    of one side's track (Jw / r^2) against half the vehicle (M / 2). Zero when ``sigma`` is
+    zero.
     """
     v = scenario.vehicle
     sigma = scenario.bullet.relaxation_length
     if sigma <= 0.0:
         return 0.0
-    if slip_stiffness is None:
-        slip_stiffness = PlantModel(v, scenario.terrain).slip_stiffness
-    slope = 0.5 * slip_stiffness  # one side's share
+    slope = 0.5 * PlantModel(v, scenario.terrain).slip_stiffness  # one side's share
     track_mass = v.jw / v.r**2
     half_vehicle = 0.5 * v.mass
     reduced_mass = track_mass * half_vehicle / (track_mass + half_vehicle)
