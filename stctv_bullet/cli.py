@@ -16,14 +16,12 @@ import tomllib
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
 
-import numpy as np
-
 from . import __version__
 from .batch import WorkerProcessDied
 from .checks import Check
 from .loop import RunInterrupted, RunResult
 from .params import TERRAIN_PRESETS, VEHICLE_PRESETS, Scenario
-from .results import atomic_write_text, format_number
+from .results import atomic_write_text, format_number, json_text
 
 DEFAULT_SCENARIO = "accel_frozen_snow"
 EXIT_BAD_INPUT = 2
@@ -37,7 +35,7 @@ EXIT_BROKEN_PIPE = 1
 EXIT_CANNOT_WRITE = 1
 
 #: The files of ``terrain``.
-TERRAIN_FILES = ("terrain.csv", "terrain.png")
+TERRAIN_FILES = ("terrain.csv", "terrain.json", "terrain.png")
 
 
 class CliError(Exception):
@@ -411,40 +409,76 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_terrain(args: argparse.Namespace) -> int:
-    """``terrain``: the traction-vs-slip curve of a preset, CSV and PNG."""
-    from .plots import plot_terrain
+    """``terrain``: the traction-vs-slip curves of presets or scenarios' grounds: CSV, JSON, PNG."""
+    from .plots import TerrainCurve, plot_terrain
     from .runner import OutputError, prepare_output_dir
-    from .terrain import peak_slip, steepest_grade, tractive_force
+    from .traction_curve import (
+        curve_columns,
+        curve_document,
+        preset_ground,
+        scenario_grounds,
+    )
 
-    if args.preset not in TERRAIN_PRESETS:
-        raise CliError(f"terrain preset {args.preset!r} does not exist; "
-                       f"allowed: {', '.join(TERRAIN_PRESETS)}")
-    vehicle = VEHICLE_PRESETS["m113"]
-    terrain = TERRAIN_PRESETS[args.preset]
-    out = Path(args.out) if args.out else Path("results") / "terrain" / args.preset
+    names = args.grounds or ["frozen_snow"]
+    for name in names:
+        if name not in TERRAIN_PRESETS:
+            try:
+                find_scenario_file(name)
+            except CliError as err:
+                raise CliError(f"{name} is no terrain preset (allowed: "
+                               f"{', '.join(TERRAIN_PRESETS)}), nor a scenario: {err}") from None
+    scenarios = {name: load(name, args.set) for name in names if name not in TERRAIN_PRESETS}
+    if args.set and not scenarios:
+        raise CliError("--set changes a scenario, and none is given: name one among the "
+                       f"grounds (e.g. stctv-bullet terrain {names[0]} {DEFAULT_SCENARIO} "
+                       f"--set {args.set[0]})")
+    grounds = []
+    for name in names:
+        grounds += (scenario_grounds(scenarios[name]) if name in scenarios
+                    else [preset_ground(name)])
+    stem = "_vs_".join(scenarios[name].name if name in scenarios else name for name in names)
+    out = Path(args.out) if args.out else Path("results") / "terrain" / stem
     try:
         prepare_output_dir(out, TERRAIN_FILES)
     except OutputError as err:
         raise CliError(str(err)) from None
-    weight = vehicle.weight
-    slip = np.linspace(-1.0, 1.0, 401)
-    traction = tractive_force(slip, weight, vehicle, terrain)
-    peak = peak_slip(vehicle, terrain)
-    peak_ratio = tractive_force(peak, weight, vehicle, terrain) / weight
-    lines = ["slip,traction_ratio,traction"]
-    lines += [f"{format_number(i)},{format_number(h / weight)},{format_number(h)}"
-              for i, h in zip(slip, traction)]
-    csv_path, png_path = (out / name for name in TERRAIN_FILES)
+    columns = curve_columns(grounds)
+    document = curve_document(grounds)
+    csv_path, json_path, png_path = (out / name for name in TERRAIN_FILES)
+    lines = [",".join(columns)]
+    lines += [",".join(format_number(value) for value in row) for row in zip(*columns.values())]
     atomic_write_text(csv_path, "\n".join(lines) + "\n")
-    plot_terrain(slip, traction / weight, peak, peak_ratio, png_path,
-                 f"{args.preset}: traction of both tracks (m113, W = {weight / 1000:.1f} kN)")
-    print(f"wrote {csv_path}\nwrote {png_path}")
-    print(f"  peak slip {peak:.4f}, H/W at peak {peak_ratio:.4f}, "
-          f"H/W at slip 1: {tractive_force(1.0, weight, vehicle, terrain) / weight:.4f}")
-    # What the peak means on a slope: the steepest grade it climbs (terrain.steepest_grade).
-    print(f"  steepest grade at the peak slip: {steepest_grade(vehicle, terrain, 1.0):.1f} deg "
-          f"at 1 m/s, {steepest_grade(vehicle, terrain, 0.0):.1f} deg with no resistance")
+    atomic_write_text(json_path, json_text(document))
+    entries = document["grounds"]
+    curves = [TerrainCurve(entry["label"], columns["slip"], columns[entry["columns"][0]],
+                           entry["peak_slip"], entry["peak_traction_ratio"], entry["slip_target"])
+              for entry in entries]
+    plot_terrain(curves, png_path, _terrain_title(grounds))
+    print(f"wrote {csv_path}\nwrote {json_path}\nwrote {png_path}")
+    for entry in entries:
+        if len(entries) > 1:
+            print(f"{entry['label']}: columns {', '.join(entry['columns'])}")
+        print(f"  peak slip {entry['peak_slip']:.4f}, H/W at peak {entry['peak_traction_ratio']:.4f}, "
+              f"H/W at slip 1: {entry['traction_ratio_at_full_slip']:.4f}")
+        # What the peak means on a slope: the steepest grade it climbs (terrain.steepest_grade).
+        print(f"  steepest grade at the peak slip: {entry['steepest_grade_deg']:.1f} deg "
+              f"at 1 m/s, {entry['steepest_grade_at_rest_deg']:.1f} deg with no resistance")
+        if entry["slip_target"] is not None:
+            print(f"  at the slip target {entry['slip_target']:g}: H/W "
+                  f"{entry['traction_ratio_at_target']:.4f}, "
+                  f"{100.0 * entry['share_of_peak_at_target']:.1f} % of the peak")
     return 0
+
+
+def _terrain_title(grounds: Sequence[Any]) -> str:
+    """The figure's title: the grounds and, where all have one vehicle, its weight."""
+    vehicles = {ground.vehicle for ground in grounds}
+    what = " vs ".join(ground.label for ground in grounds)
+    if len(vehicles) > 1:
+        return f"{what}: traction of both tracks (W = M g of each vehicle)"
+    vehicle = grounds[0].vehicle
+    name = "m113" if vehicle == VEHICLE_PRESETS["m113"] else "the scenario's vehicle"
+    return f"{what}: traction of both tracks ({name}, W = {vehicle.weight / 1000:.1f} kN)"
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -686,10 +720,18 @@ def build_parser() -> argparse.ArgumentParser:
     p_plot.add_argument("--title", help="figure title (default: the runs' labels)")
     p_plot.set_defaults(func=cmd_plot)
 
-    p_ter = sub.add_parser("terrain", help="write the traction-vs-slip curve of a terrain")
-    p_ter.add_argument("preset", nargs="?", default="frozen_snow",
-                       help="terrain preset (default frozen_snow)")
-    p_ter.add_argument("--out", help="folder (default results/terrain/<preset>/)")
+    p_ter = sub.add_parser(
+        "terrain", help="write the traction-vs-slip curves of terrain presets or scenarios' grounds")
+    p_ter.add_argument(
+        "grounds", nargs="*", metavar="GROUND",
+        help="a terrain preset (frozen_snow, the default, or snow_literature) or a scenario "
+             "(name or .toml path: its ground(s) under its vehicle, with its slip target); "
+             "several are drawn together")
+    p_ter.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                       help="override a key of the scenarios given, as on run "
+                            "(e.g. terrain.kw=0.05)")
+    p_ter.add_argument("--out", help="folder (default results/terrain/<ground>/, "
+                                     "<a>_vs_<b>/ for several)")
     p_ter.set_defaults(func=cmd_terrain)
 
     p_sweep = sub.add_parser(

@@ -8,6 +8,7 @@ import io
 import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -18,6 +19,20 @@ from .results import atomic_write_bytes, time_reached
 
 #: Metadata left out of the PNG so that the same run gives the same bytes.
 _PNG_METADATA = {"Software": None}
+
+
+class TerrainCurve(NamedTuple):
+    """One curve of :func:`plot_terrain`."""
+
+    label: str
+    #: The curve (-).
+    slip: np.ndarray
+    traction_ratio: np.ndarray
+    #: Slip and H/W of the driving peak (-).
+    peak: float
+    peak_ratio: float
+    #: The slip a scenario's controller holds on this ground (-), or None.
+    slip_target: float | None = None
 
 
 def _save(fig: Figure, path: str | Path) -> None:
@@ -194,16 +209,13 @@ def plot_run(columns: Mapping[str, np.ndarray], path: str | Path, title: str,
                      new_ground, start_ground), path)
 
 
-def plot_terrain(slip: np.ndarray, traction_ratio: np.ndarray, peak: float, peak_ratio: float,
-                 path: str | Path, title: str) -> None:
-    """H/W against slip with the peak marked.
+def plot_terrain(curves: Sequence[TerrainCurve], path: str | Path, title: str) -> None:
+    """H/W against slip, each curve with its peak (and its slip target, where it has one).
 
     Parameters
     ----------
-    slip, traction_ratio : ndarray
-        The curve (-).
-    peak, peak_ratio : float
-        Slip and H/W of the driving peak (-).
+    curves : sequence of TerrainCurve
+        The curves, drawn in order; one curve is drawn unlabelled, its peak in the legend.
     path : str or Path
         PNG file to write.
     title : str
@@ -211,16 +223,27 @@ def plot_terrain(slip: np.ndarray, traction_ratio: np.ndarray, peak: float, peak
     """
     fig = Figure(figsize=(7.0, 4.5))
     ax = fig.subplots()
-    ax.plot(slip, traction_ratio, color="C0")
-    ax.plot([peak, -peak], [peak_ratio, -peak_ratio], "o", color="C3",
-            label=f"peak: i = {peak:.3f}, H/W = {peak_ratio:.3f}")
+    several = len(curves) > 1
+    targets_drawn: set[float] = set()
+    for k, curve in enumerate(curves):
+        color = f"C{k % 10}"
+        peak, peak_ratio = curve.peak, curve.peak_ratio
+        ax.plot(curve.slip, curve.traction_ratio, color=color,
+                label=curve.label if several else None)
+        ax.plot([peak, -peak], [peak_ratio, -peak_ratio], "o", color=color if several else "C3",
+                label=f"peak: i = {peak:.3f}, H/W = {peak_ratio:.3f}")
+        target = curve.slip_target
+        if target is not None and target not in targets_drawn:  # a scenario's two grounds
+            targets_drawn.add(target)
+            ax.axvline(target, color=color, ls="--", lw=1.0,
+                       label=f"slip target {target:g}")
     ax.axhline(0.0, color="0.5", lw=0.5)
     ax.axvline(0.0, color="0.5", lw=0.5)
     ax.set_xlabel("slip ratio i (-)")
     ax.set_ylabel("traction / weight H/W (-)")
     ax.set_title(_wrapped(title))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize="small" if several else None)
     fig.tight_layout()
     _save(fig, path)
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
+import math
 import os
 import subprocess
 import sys
@@ -78,6 +80,98 @@ def test_terrain_curve(tmp_path: Path, capsys) -> None:
     assert ratio.max() == pytest.approx(0.318, abs=1e-3)
     np.testing.assert_allclose(ratio, -ratio[::-1], atol=1e-15)
     assert (tmp_path / "terrain.png").stat().st_size > 10_000
+
+
+def _terrain_output(folder: Path) -> tuple[dict[str, np.ndarray], dict]:
+    table = np.genfromtxt(folder / "terrain.csv", delimiter=",", names=True)
+    columns = {name: table[name] for name in table.dtype.names}
+    return columns, json.loads((folder / "terrain.json").read_text())
+
+
+def test_terrain_curves_of_several_grounds_are_each_ground_alone(tmp_path: Path) -> None:
+    """Two presets in one table: each one's columns are its own curve's, bit for bit, and the
+    JSON's figures are the curve's (the peak above every tabled point, its ratio at slip 1 the
+    table's last row)."""
+    assert main(["terrain", "snow_literature", "--out", str(tmp_path / "alone")]) == 0
+    assert main(["terrain", "frozen_snow", "snow_literature", "--out", str(tmp_path / "both")]) == 0
+    alone, _ = _terrain_output(tmp_path / "alone")
+    both, document = _terrain_output(tmp_path / "both")
+    assert list(both) == ["slip", "traction_ratio_1", "traction_1", "traction_ratio_2", "traction_2"]
+    np.testing.assert_array_equal(both["traction_ratio_2"], alone["traction_ratio"])
+    np.testing.assert_array_equal(both["traction_2"], alone["traction"])
+    for k, entry in enumerate(document["grounds"], start=1):
+        assert entry["columns"] == [f"traction_ratio_{k}", f"traction_{k}"]
+        ratio = both[f"traction_ratio_{k}"]
+        assert entry["peak_traction_ratio"] >= ratio.max()
+        assert entry["traction_ratio_at_full_slip"] == ratio[-1]
+        assert entry["slip_target"] is None and entry["share_of_peak_at_target"] is None
+    # Wong's law peaks where i L / Kw takes one value set by Kr alone, so a stiffer snow of the
+    # same strength peaks at a smaller slip with the same traction.
+    frozen, literature = document["grounds"]
+    assert literature["peak_slip"] < 0.1 * frozen["peak_slip"]
+    assert literature["peak_traction_ratio"] == pytest.approx(frozen["peak_traction_ratio"],
+                                                              rel=1e-9)
+
+
+def test_terrain_curves_of_a_scenario_with_a_change_and_its_target(tmp_path: Path, capsys) -> None:
+    """A scenario gives its ground under its own vehicle, its second ground, and its slip
+    target's share of each peak; ``--set`` changes it as on run; on a slope the traction is
+    the law's at M g cos(grade), over W = M g."""
+    from stctv_bullet.params import TERRAIN_PRESETS, VEHICLE_PRESETS
+    from stctv_bullet.terrain import tractive_force
+
+    assert main(["terrain", "accel_frozen_snow", "--out", str(tmp_path), "--set",
+                 "terrain_change.distance=3", "--set", 'terrain_change.preset="snow_literature"',
+                 "--set", "vehicle.mass=12000", "--set", "terrain.grade_deg=10"]) == 0
+    out = capsys.readouterr().out
+    columns, document = _terrain_output(tmp_path)
+    first, second = document["grounds"]
+    assert (first["label"], second["label"]) == (
+        "accel_frozen_snow: frozen_snow", "accel_frozen_snow, new ground: snow_literature")
+    assert (first["new_ground"], second["new_ground"]) == (False, True)
+    vehicle = dataclasses.replace(VEHICLE_PRESETS["m113"], mass=12000.0)
+    for entry, preset, k in ((first, "frozen_snow", 1), (second, "snow_literature", 2)):
+        ground = dataclasses.replace(TERRAIN_PRESETS[preset], grade_deg=10.0)
+        load = vehicle.weight * math.cos(math.radians(10.0))
+        assert entry["normal_load"] == pytest.approx(load, rel=1e-15)
+        np.testing.assert_allclose(columns[f"traction_{k}"],
+                                   tractive_force(columns["slip"], load, vehicle, ground),
+                                   rtol=1e-15)
+        np.testing.assert_allclose(columns[f"traction_ratio_{k}"] * vehicle.weight,
+                                   columns[f"traction_{k}"], rtol=1e-15)
+        at_target = tractive_force(0.2, load, vehicle, ground) / vehicle.weight
+        assert entry["slip_target"] == 0.2  # the controller's, on both grounds
+        assert entry["traction_ratio_at_target"] == pytest.approx(at_target, rel=1e-15)
+        assert entry["share_of_peak_at_target"] == pytest.approx(
+            at_target / entry["peak_traction_ratio"], rel=1e-15)
+    # frozen snow's target is at its peak; the literature snow's peak is at 0.018
+    assert first["share_of_peak_at_target"] == pytest.approx(1.0, abs=1e-5)
+    assert second["share_of_peak_at_target"] < 0.85
+    assert "at the slip target 0.2: H/W" in out and "% of the peak" in out
+
+
+def test_terrain_of_a_braking_scenario_takes_its_negative_target(tmp_path: Path) -> None:
+    assert main(["terrain", "brake_frozen_snow", "--out", str(tmp_path)]) == 0
+    _, document = _terrain_output(tmp_path)
+    (entry,) = document["grounds"]
+    assert entry["slip_target"] == -0.2 and entry["traction_ratio_at_target"] < 0.0
+    # H is odd in slip: braking at -0.2 gets the share driving at 0.2 gets
+    assert entry["share_of_peak_at_target"] == pytest.approx(1.0, abs=1e-5)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["terrain", "mud"], ["mud is no terrain preset", "frozen_snow, snow_literature",
+                          "accel_frozen_snow"]),
+    (["terrain", "--set", "terrain.kw=0.1"], ["--set changes a scenario", "none is given"]),
+    (["terrain", "accel_frozen_snow", "--set", "terrain.kw=-1"],
+     ["[terrain] kw", "(from --set 'terrain.kw=-1')"]),
+])
+def test_terrain_bad_input_is_one_line(args: list[str], words: list[str], tmp_path: Path,
+                                       capsys) -> None:
+    assert main([*args, "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and all(word in err for word in words), err
+    assert not (tmp_path / "t").exists()
 
 
 def test_list(capsys) -> None:

@@ -11,9 +11,17 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import (
+    ROOT,
+    analytic_run,
+    bullet_run,
+    estimate_error_rms,
+    estimator_run,
+    estimator_start,
+    shear_lag_rms,
+    shipped,
+)
 
-from conftest import (ROOT, analytic_run, bullet_run, estimate_error_rms, estimator_run,
-                      estimator_start, shear_lag_rms, shipped)
 from stctv_bullet.loop import run_closed_loop
 from stctv_bullet.plants.analytic import AnalyticPlant
 
@@ -168,6 +176,18 @@ def test_the_terrain_table(tmp_path) -> None:
     rows = (tmp_path / "terrain.csv").read_text().splitlines()[1:]
     assert rows[0].startswith("-1.0,") and rows[-1].startswith("1.0,")
     says(f"{len(rows)} rows of `slip` (-) from -1 to 1")
+
+
+def test_what_the_slip_target_gets_of_each_grounds_peak() -> None:
+    from stctv_bullet.params import TERRAIN_PRESETS, TerrainChange
+    from stctv_bullet.traction_curve import ground_figures, scenario_grounds
+
+    scenario = replace(shipped("accel_frozen_snow"), terrain_change=TerrainChange(
+        3.0, TERRAIN_PRESETS["snow_literature"], "snow_literature"))
+    first, second = (ground_figures(ground) for ground in scenario_grounds(scenario))
+    says(f"the target 0.2 gets {100 * first['share_of_peak_at_target']:.1f} % of frozen snow's "
+         f"peak and {100 * second['share_of_peak_at_target']:.1f} % of the literature snow's, "
+         f"whose peak is at {second['peak_slip']:.3f}")
 
 
 def test_the_substeps_at_rest() -> None:
