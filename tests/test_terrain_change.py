@@ -604,7 +604,8 @@ def test_a_start_from_rest_onto_another_ground_does_not_chatter(first, second) -
     onto a ground 11 times stiffer or softer at walking pace, free of chatter (the measure of
     test_bullet_plant, below twice the stiffer ground's track mode; measured 3 and 4 sign
     changes a second). The low-speed damping follows the blend of the two grounds'
-    stiffness; tuned to the first ground alone it measured the same here."""
+    stiffness; tuned to the first ground alone it measured the same here, for the vehicle is
+    past 2 m/s before most of the contact is across (the creep below tells them apart)."""
     from test_bullet_plant import chatter_per_second, track_mode_frequency
 
     from stctv_bullet.params import RunParams
@@ -622,6 +623,39 @@ def test_a_start_from_rest_onto_another_ground_does_not_chatter(first, second) -
     measure = chatter_per_second(slip, scenario.run.control_period)
     print(f"{first.kw} onto {second.kw}: {measure:.0f} sign changes/s (limit {4 * stiffer:.0f})")
     assert measure < 4.0 * stiffer
+
+
+@pytest.mark.bullet
+def test_a_creep_onto_a_stiffer_ground_does_not_chatter_at_240_hz() -> None:
+    """At 1 m/s and 240 Hz, without traction control, onto a ground 11 times stiffer: the
+    low-speed damping is applied explicitly, as a viscous damper, and tuned to the first
+    ground alone its gain 2 omega dt (1 + (l_new/L)^2 (ratio - 1)) w(v) passes 2 once about
+    0.7 of the contact is across below ~1.9 m/s: the slip then chatters at the step rate (202
+    sign changes a second over the rows with 0.8 L or more across, the slip's range 0.053).
+    The blend of the two grounds' stiffness keeps it critical: measured 4.6 (range 1.9e-4),
+    against the limit of 4 times the stiffer ground's track mode (88)."""
+    from test_bullet_plant import chatter_per_second, track_mode_frequency
+
+    from stctv_bullet.params import DriverParams, InitialState, RunParams
+    from stctv_bullet.runner import run_scenario
+
+    base = shipped("accel_frozen_snow", True)
+    base = replace(base, run=RunParams(duration=3.0, dt=1.0 / 240.0, control_rate=240.0),
+                   controller=replace(base.controller, enabled=False),
+                   initial=InitialState(va=1.0, vt=1.0, torque=478.0),
+                   driver=DriverParams(torque=478.0))  # about the resistance: a creep
+    scenario = onto(base, LITERATURE, 0.0)
+    result = run_scenario(scenario, "bullet")
+    assert result.status == "completed"
+    slip, distance = result.trajectory.column("slip"), result.trajectory.column("distance")
+    across = distance >= 0.8 * LENGTH
+    assert np.count_nonzero(across) > 100  # well across, and still creeping
+    assert result.trajectory.column("va")[-1] < 2.0
+    limit = 4.0 * track_mode_frequency(replace(base, terrain=LITERATURE))
+    measure = chatter_per_second(slip[across], scenario.run.control_period)
+    print(f"creep onto the stiffer ground: {measure:.1f} sign changes/s (limit {limit:.0f}), "
+          f"slip range {np.ptp(slip[across]):.2g}")
+    assert measure < limit
 
 
 def test_a_ground_named_in_python_is_named_as_given(tmp_path) -> None:
