@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from .params import (
+    ESTIMATORS,
     ControllerParams,
     Scenario,
     SensorParams,
@@ -55,9 +56,6 @@ from .terrain import (
     peak_slip,
     per_element,
 )
-
-ESTIMATORS = ("acceleration", "model")
-
 
 #: Initial speed (m/s) from which the model estimate on realistic sensors was measured to reach
 #: its target on ``accel_frozen_snow`` (from 1 m/s: 14.66 m/s after 5 s; from 0.5 m/s it creeps

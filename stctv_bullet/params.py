@@ -399,6 +399,9 @@ class DriverParams:
     torque: float = 10_000.0
 
 
+#: Estimates of the tractive force H the controller can use (:attr:`ControllerParams.estimator`;
+#: each is a case of ``estimators.estimate_state``, which the batch shares).
+ESTIMATORS = ("acceleration", "model")
 #: Pressure models of the PyBullet plant's track contact (:attr:`BulletParams.contact_pressure`).
 CONTACT_PRESSURES = ("wheel_loads", "uniform")
 #: Models of how the PyBullet plant's track shear follows the slip (:attr:`BulletParams.track_shear`).

@@ -6,7 +6,7 @@ A scenario file has up to nine tables, each optional::
 
     [scenario]   name, description, duration (s), dt (s), control_rate (Hz)
     [vehicle]    preset = "m113", then any VehicleParams field
-    [terrain]    preset = "frozen_snow" | "snow_literature", then any TerrainParams field
+    [terrain]    preset = a name of params.TERRAIN_PRESETS, then any TerrainParams field
     [initial]    InitialState fields
     [driver]     DriverParams fields
     [controller] ControllerParams fields
@@ -42,6 +42,7 @@ from typing import Any
 
 from stctv_bullet.params import (
     CONTACT_PRESSURES,
+    ESTIMATORS,
     TERRAIN_PRESETS,
     TRACK_SHEARS,
     VEHICLE_PRESETS,
@@ -337,7 +338,7 @@ _RULES: dict[str, _Rule] = {
     "controller.phi0": _NON_NEGATIVE,
     "controller.torque_max": _POSITIVE,
     "controller.torque_rate_max": _POSITIVE,
-    "controller.estimator": _one_of(("acceleration", "model")),
+    "controller.estimator": _one_of(ESTIMATORS),
     "bullet.contact_pressure": _one_of(CONTACT_PRESSURES),
     "bullet.track_shear": _one_of(TRACK_SHEARS),
     "controller.brake_release_speed": _NON_NEGATIVE,

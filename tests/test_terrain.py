@@ -43,7 +43,7 @@ def quadrature_force(slip: float, x0: float, x1: float, load: float, width: floa
 
 
 @pytest.mark.parametrize("slip", [0.005, 0.05, 0.2, 0.5, 1.0, -0.3])
-@pytest.mark.parametrize("preset", ["frozen_snow", "snow_literature"])
+@pytest.mark.parametrize("preset", sorted(TERRAIN_PRESETS))
 def test_closed_form_matches_quadrature(slip: float, preset: str) -> None:
     terrain = TERRAIN_PRESETS[preset]
     per_track = quadrature_force(slip, 0.0, VEHICLE.track_length, W / 2, VEHICLE.track_width,
@@ -299,7 +299,7 @@ def shear_history(terrain=SNOW) -> ShearHistory:
     return ShearHistory(VehicleLayout(VEHICLE).contact_piece_edges, VEHICLE.track_width, terrain)
 
 
-@pytest.mark.parametrize("preset", ["frozen_snow", "snow_literature"])
+@pytest.mark.parametrize("preset", sorted(TERRAIN_PRESETS))
 def test_the_shear_historys_steady_profile_gives_the_piece_law(preset: str) -> None:
     """In steady state j = i x, so each piece's force is piece_tractive_force's closed form;
     the trapezoidal rule between the markers (Kw / 16 or a piece / 40 apart) misses it by
@@ -324,7 +324,7 @@ def test_the_shear_historys_steady_profile_gives_the_piece_law(preset: str) -> N
                             for k in (0, 1, 3, 4))
         assert uniform == pytest.approx(exact_uniform, rel=5e-4)
     print(f"{preset}: worst relative error of a piece's force {worst:.1e}")
-    assert worst < {"frozen_snow": 5e-4, "snow_literature": 1e-4}[preset]
+    assert worst < {"snow_literature": 1e-4}.get(preset, 5e-4)  # Kw / 16 apart: finer
 
 
 @pytest.mark.parametrize("va, vt", [(5.0, 6.25), (5.0, 4.0), (5.0, 0.0), (0.3, 7.0),
