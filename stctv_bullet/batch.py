@@ -70,6 +70,7 @@ from .plants.analytic import (
 from .results import (
     COLUMN_UNITS,
     IN_BAND_START,
+    RATE_LIMIT_TOLERANCE,
     ROLLBACK_SPEED,
     STOP_SPEED,
     SWEEP_TABLE_MARK,
@@ -587,7 +588,8 @@ class _Group:
         forces = plant_forces(va, vt, dist, plant)
         accel = vehicle_acceleration(forces, plant)
 
-        stats = _Statistics(n, self.slip_target, self.tick_time)
+        stats = _Statistics(n, self.slip_target, self.tick_time, period,
+                            self.controller.torque_rate_max * period)
         store = {name: np.full((ticks + 1, n), np.nan) for name in self.names}
         active = np.ones(n, dtype=bool)
         all_active = True
@@ -625,7 +627,7 @@ class _Group:
                     # The row of this tick.
                     slip = forces[3]
                     record = None if all_active else active
-                    stats.add(t, va, slip, dist, controlled, record)
+                    stats.add(t, va, slip, dist, controlled, record, torque)
                     if store:
                         # The loop's row (loop.run_closed_loop), column by column.
                         row = {"t": t, "va": va, "vt": vt, "omega": vt / radius, "slip": slip,
@@ -809,8 +811,11 @@ class _Statistics:
     """
 
     def __init__(self, lanes: int, slip_target: np.ndarray,
-                 tick_time: Callable[[int], float]) -> None:
+                 tick_time: Callable[[int], float], period: float,
+                 torque_step_max: np.ndarray) -> None:
         self.target = slip_target
+        self.period = period
+        self.limit = torque_step_max * RATE_LIMIT_TOLERANCE
         self.band = settling_band(slip_target)
         self.tick_time = tick_time
         self.rows = np.zeros(lanes, dtype=int)
@@ -832,12 +837,35 @@ class _Statistics:
         # Controlled rows from IN_BAND_START on, and those of them in the band (in_band_share).
         self.late_rows = np.zeros(lanes, dtype=np.int64)
         self.late_inside = np.zeros(lanes, dtype=np.int64)
+        # Over the same rows, row by row as results.control_effort sums them: the squares of
+        # the slip error and of the torque rate, and the rate-limited rows.
+        self.error_squares = np.zeros(lanes)
+        self.rate_squares = np.zeros(lanes)
+        self.late_limited = np.zeros(lanes, dtype=np.int64)
+        self.prev_torque = np.full(lanes, np.nan)
         self.all_controlled_once = False
         self.stop_time: dict[int, tuple[float | None, float | None]] = {}
 
+    def _add_effort(self, slip: np.ndarray, torque: np.ndarray, rows: Any) -> None:
+        """Fold one late row into the control-effort sums (``rows``: the lanes it counts for,
+        None = all; the others add nothing, 0.0, which leaves a sum as it was)."""
+        error = slip - self.target
+        change = torque - self.prev_torque
+        rate = change / self.period
+        limited = np.abs(change) >= self.limit
+        if rows is None:
+            self.error_squares = self.error_squares + error * error
+            self.rate_squares = self.rate_squares + rate * rate
+            self.late_limited += limited
+        else:
+            self.error_squares = self.error_squares + np.where(rows, error * error, 0.0)
+            self.rate_squares = self.rate_squares + np.where(rows, rate * rate, 0.0)
+            self.late_limited += limited & rows
+
     def add(self, t: float, va: np.ndarray, slip: np.ndarray, dist: np.ndarray,
-            controlled: Any, active: np.ndarray | None) -> None:
-        """Fold in one row of every run (``active``: the runs still going, None = all)."""
+            controlled: Any, active: np.ndarray | None, torque: np.ndarray) -> None:
+        """Fold in one row of every run (``active``: the runs still going, None = all;
+        ``torque``: the row's, N m)."""
         # The state arrays are never changed in place, and an ended run's state is frozen:
         # keeping references is enough for the last and the previous row.
         self.prev_va, self.prev_dist = self.va, self.dist
@@ -860,6 +888,8 @@ class _Statistics:
                 if t >= IN_BAND_START:
                     self.late_rows += 1
                     self.late_inside += ~outside
+                    self._add_effort(slip, torque, None)
+                self.prev_torque = torque
                 if not self.all_controlled_once:
                     self.first_controlled_t = np.where(self.any_controlled,
                                                        self.first_controlled_t, t)
@@ -878,6 +908,8 @@ class _Statistics:
         if t >= IN_BAND_START:
             self.late_rows += controlled
             self.late_inside += inside
+            self._add_effort(slip, torque, controlled)
+        self.prev_torque = torque
         self.settled_t = np.where(inside & self.pending, t, self.settled_t)
         self.pending = (self.pending & ~inside) | outside
         self.any_outside |= outside
@@ -906,6 +938,7 @@ class _Statistics:
     def summary(self, lane: int, braking: bool) -> dict[str, Any]:
         """One run's metrics, keys and order as ``results.summarize``."""
         target = float(self.target[lane])
+        late = int(self.late_rows[lane])
         if not self.any_controlled[lane]:
             settling = None
         elif not self.any_outside[lane]:
@@ -921,8 +954,12 @@ class _Statistics:
             "max_slip": float(self.best_slip[lane]),
             "slip_target": target,
             "settling_time": settling,
-            "in_band_share": (int(self.late_inside[lane]) / int(self.late_rows[lane])
-                              if self.late_rows[lane] else None),
+            "in_band_share": (int(self.late_inside[lane]) / late if late else None),
+            "slip_error_rms": (math.sqrt(float(self.error_squares[lane]) / late)
+                               if late else None),
+            "torque_rate_rms": (math.sqrt(float(self.rate_squares[lane]) / late)
+                                if late else None),
+            "rate_limited_share": int(self.late_limited[lane]) / late if late else None,
             "final_slip": float(self.final_slip[lane]) if self.any_controlled[lane] else None,
             "controlled_max_slip": (float(self.held_best_slip[lane])
                                     if self.any_controlled[lane] else None),

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .params import Scenario
-from .results import METRIC_UNITS, format_number
+from .results import IN_BAND_START, METRIC_UNITS, format_number
 
 #: The comparison operators a check may use, and what each means.
 OPERATORS: dict[str, Callable[[float, float], bool]] = {
@@ -46,7 +46,9 @@ SERIES_DIFFERENCES: dict[str, str] = {
 
 #: The metrics only a braking run has, and those only the rows under traction control give.
 BRAKING_ONLY = ("stop_time", "stop_distance")
-CONTROLLED_ONLY = ("settling_time", "in_band_share", "controlled_max_slip", "final_slip")
+#: Of the latter, those taken from ``results.IN_BAND_START`` on, which a shorter run has not.
+FROM_BAND_START = ("in_band_share", "slip_error_rms", "torque_rate_rms", "rate_limited_share")
+CONTROLLED_ONLY = ("settling_time", "controlled_max_slip", "final_slip", *FROM_BAND_START)
 
 _CHECK = re.compile(r"^\s*(?:(abs)\(\s*([A-Za-z0-9_.]+)\s*\)|([A-Za-z0-9_.]+))\s*"
                     r"(<=|>=|<|>)\s*([^\s<>=]\S*)\s*$")
@@ -199,6 +201,9 @@ def why_no_value(check: Check, scenario: Scenario) -> str:
     if metric in CONTROLLED_ONLY and not scenario.controller.enabled:
         return (f"{scenario.name} runs without traction control, which gives no {metric} (it "
                 "is taken over the rows in which the controller set the torque)")
+    if metric in FROM_BAND_START and scenario.run.duration < IN_BAND_START:
+        return (f"{scenario.name} lasts {scenario.run.duration:g} s, which gives no {metric} "
+                f"(it is taken from {IN_BAND_START:g} s on)")
     return ""
 
 

@@ -20,8 +20,8 @@ from . import __version__
 from .batch import WorkerProcessDied
 from .checks import Check
 from .loop import RunInterrupted, RunResult
-from .params import TERRAIN_PRESETS, VEHICLE_PRESETS, Scenario
-from .results import atomic_write_text, format_number, json_text
+from .params import TERRAIN_PRESETS, VEHICLE_PRESETS, Scenario, ground_name
+from .results import atomic_write_text, format_number, json_text, settling_band
 
 DEFAULT_SCENARIO = "accel_frozen_snow"
 EXIT_BAD_INPUT = 2
@@ -156,9 +156,11 @@ def _print_summary(result: RunResult) -> None:
         ("scenario", m["scenario"], ""),
         ("engine", m["engine"], ""),
         ("status", m["status"], ""),
+        # The ground and the slope change every figure below: say so beside them.
+        ("ground", ground_name(result.scenario.terrain, result.scenario.terrain_preset), ""),
     ]
     grade = result.scenario.terrain.grade_deg
-    if grade != 0.0:  # a slope changes every figure below: say so beside them
+    if grade != 0.0:
         rows.append(("grade", grade, "deg"))
     change = result.scenario.terrain_change
     if change is not None:  # and so does a second ground
@@ -166,6 +168,8 @@ def _print_summary(result: RunResult) -> None:
         rows.append(("new ground at", change.distance, "m"))
     rows += [
         ("slip target", m["slip_target"], "-"),
+        # settling_time and in_band_share are taken in this band, which follows the target
+        ("settling band", settling_band(m["slip_target"]), "+/- -"),
         ("final speed", m["final_speed"], "m/s"),
         ("distance", m["distance"], "m"),
         ("max slip", m["max_slip"], "-"),
@@ -173,6 +177,9 @@ def _print_summary(result: RunResult) -> None:
         ("final slip", m["final_slip"], "-"),
         ("settling time", m["settling_time"], "s"),
         ("in band, 1 s on", m["in_band_share"], "-"),
+        ("slip error rms", m["slip_error_rms"], "-"),
+        ("torque rate rms", m["torque_rate_rms"], "N m/s"),
+        ("rate-limited", m["rate_limited_share"], "-"),
     ]
     if "stop_time" in m:
         rows += [("stop time", m["stop_time"], "s"), ("stop distance", m["stop_distance"], "m")]

@@ -102,7 +102,10 @@ class RunResult:
     def summary(self) -> dict:
         """Metrics of the run (see :func:`stctv_bullet.results.summarize`)."""
         columns = self.trajectory.as_dict()
-        metrics = summarize(columns, self.slip_target, self.scenario.braking, self.controlled)
+        controller, period = self.scenario.controller, self.scenario.run.control_period
+        metrics = summarize(columns, self.slip_target, self.scenario.braking, self.controlled,
+                            period=period,
+                            torque_step_max=controller.torque_rate_max * period)
         metrics.update(
             scenario=self.scenario.name,
             engine=self.engine,

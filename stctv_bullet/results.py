@@ -87,6 +87,9 @@ METRIC_UNITS: dict[str, str] = {
     "slip_target": "-",
     "settling_time": "s",
     "in_band_share": "-",
+    "slip_error_rms": "-",
+    "torque_rate_rms": "N m/s",
+    "rate_limited_share": "-",
     "stop_time": "s",
     "stop_distance": "m",
     "duration": "s",
@@ -102,6 +105,10 @@ SETTLING_FRACTION = 0.1
 #: Where the share of rows in the band starts (s): after the start-up transient, as the
 #: engines' slip comparison (``compare.SLIP_COMPARISON_START``).
 IN_BAND_START = 1.0
+
+#: A torque change counts as rate-limited from this share of the actuator's largest step on:
+#: the applied change (T + step) - T rounds off the step by ~1e-12 of T.
+RATE_LIMIT_TOLERANCE = 1.0 - 1e-9
 
 #: The narrowest band (-): what the realistic sensors let the loop hold. On stiff snow
 #: (target 0.018) their slip ripples by 0.0015 (median) and 0.0046 (95 %) about the target,
@@ -386,13 +393,17 @@ def summarize(
     slip_target: float,
     braking: bool,
     controlled: np.ndarray | None = None,
+    *,
+    period: float | None = None,
+    torque_step_max: float | None = None,
 ) -> dict[str, Any]:
     """Metrics of a run from its columns.
 
     Parameters
     ----------
     columns : dict of ndarray
-        The trajectory (at least ``t, va, slip, distance``).
+        The trajectory (at least ``t, va, slip, distance``; ``torque`` for the torque's
+        metrics).
     slip_target : float
         i_d (-).
     braking : bool
@@ -400,6 +411,11 @@ def summarize(
     controlled : ndarray of bool, optional
         Rows in which the traction controller was active; the settling time is measured over
         them (a braking run hands the brake back to the driver near standstill).
+    period : float, optional
+        Control period (s), for ``torque_rate_rms`` (None without it).
+    torque_step_max : float, optional
+        The actuator's largest torque change in one period (N m), for ``rate_limited_share``
+        (None without it).
     """
     t, va, slip, dist = columns["t"], columns["va"], columns["slip"], columns["distance"]
     summary: dict[str, Any] = {
@@ -413,6 +429,8 @@ def summarize(
     held = slip[mask]  # the rows the controller set
     summary["settling_time"] = settling_time(t[mask], held, slip_target) if len(held) else None
     summary["in_band_share"] = in_band_share(t[mask], held, slip_target)
+    summary.update(control_effort(t, slip, columns.get("torque"), mask, slip_target, period,
+                                  torque_step_max))
     summary["final_slip"] = float(held[-1]) if len(held) else None
     # The deepest slip while the controller held it: what an anti-lock run is judged by, as
     # max_slip takes in the driver's locked brake at the end.
@@ -448,6 +466,43 @@ def in_band_share(t: np.ndarray, slip: np.ndarray, target: float) -> float | Non
         return None
     inside = int(np.count_nonzero(np.abs(slip[late] - target) <= settling_band(target)))
     return inside / rows
+
+
+def control_effort(t: np.ndarray, slip: np.ndarray, torque: np.ndarray | None,
+                   controlled: np.ndarray, target: float, period: float | None,
+                   torque_step_max: float | None) -> dict[str, float | None]:
+    """How closely and at what cost the controller held the slip, over the controlled rows
+    from :data:`IN_BAND_START` on (the rows ``in_band_share`` counts): what ranks two gains
+    that both stay in the band.
+
+    - ``slip_error_rms`` (-): the root mean square of ``slip - target``;
+    - ``torque_rate_rms`` (N m/s): that of the torque's change from the row before, over the
+      control period: the chatter a gain too high for the actuator puts into the drive line;
+    - ``rate_limited_share`` (-): the share of those rows whose change is the actuator's
+      largest (``torque_rate_max`` times the period, to 1e-9): the law asking for more than
+      the actuator gives.
+
+    Each is None without such rows (or without ``torque``, ``period`` or ``torque_step_max``
+    for the torque's). The sums run row by row (``np.cumsum``), as the batch gathers them.
+    """
+    late = np.flatnonzero(controlled & (t >= IN_BAND_START))
+    late = late[late > 0]  # a change needs the row before (always there from 1 s on)
+    effort: dict[str, float | None] = dict.fromkeys(
+        ("slip_error_rms", "torque_rate_rms", "rate_limited_share"))
+    if len(late) == 0:
+        return effort
+    error = slip[late] - target
+    effort["slip_error_rms"] = math.sqrt(float(np.cumsum(error * error)[-1]) / len(late))
+    if torque is None:
+        return effort
+    change = torque[late] - torque[late - 1]
+    if period is not None:
+        rate = change / period
+        effort["torque_rate_rms"] = math.sqrt(float(np.cumsum(rate * rate)[-1]) / len(late))
+    if torque_step_max is not None:
+        limited = np.abs(change) >= torque_step_max * RATE_LIMIT_TOLERANCE
+        effort["rate_limited_share"] = int(np.count_nonzero(limited)) / len(late)
+    return effort
 
 
 def stopping_point(t: np.ndarray, va: np.ndarray, distance: np.ndarray,

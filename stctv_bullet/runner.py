@@ -230,6 +230,8 @@ def summary_document(result: RunResult, checks: Sequence[CheckResult] = ()) -> d
         "reason": result.reason,
         "vehicle": scenario.vehicle_preset,
         "terrain": scenario.terrain_preset,
+        # The preset with what --set or the file changed of it (the preset alone hides that).
+        "ground": ground_name(scenario.terrain, scenario.terrain_preset),
         "grade_deg": scenario.terrain.grade_deg,
         "terrain_change": terrain_change_document(scenario, result.trajectory.as_dict()),
         "sensors": "ideal" if scenario.sensors.ideal else f"realistic, seed {scenario.sensors.seed}",

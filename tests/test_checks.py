@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -77,6 +78,13 @@ def test_a_check_the_run_cannot_have_a_value_for_is_refused_before_it_runs() -> 
         parse_checks(["settling_time<=1"], run_names(), no_tc)
     with pytest.raises(CheckError, match="no stop_time"):  # the comparison's names too
         parse_checks(["stop_time.relative_diff<=0.03"], comparison_names(ENGINES), driving)
+    # the metrics taken from 1 s on, on a shorter run
+    short = replace(driving, run=replace(driving.run, duration=0.8))
+    for name in ("in_band_share", "slip_error_rms", "torque_rate_rms", "rate_limited_share"):
+        with pytest.raises(CheckError, match=f"lasts 0.8 s, which gives no {name} .it is taken "
+                                             "from 1 s on"):
+            parse_checks([f"{name}>=0"], run_names(), short)
+    assert parse_checks(["torque_rate_rms<=1e5"], run_names(), driving)[0].bound == 1e5
 
 
 def test_a_run_is_checked_on_its_summary_numbers() -> None:

@@ -190,6 +190,26 @@ def test_what_the_slip_target_gets_of_each_grounds_peak() -> None:
          f"whose peak is at {second['peak_slip']:.3f}")
 
 
+def test_the_lam_sweep_ranked_by_the_control_effort() -> None:
+    from stctv_bullet.batch import run_batch
+
+    base = shipped("accel_frozen_snow")
+    lams = (2, 4, 8, 16, 32, 64)
+    result = run_batch([replace(base, controller=replace(base.controller, lam=float(lam)))
+                        for lam in lams])
+    for lam, m in zip(lams, result.summaries):
+        assert m["in_band_share"] == 1.0
+        rate = f"{m['torque_rate_rms']:,.0f}".replace(",", " ")
+        says(f"| {lam} | {m['slip_error_rms']:.5f} | {rate} | {m['rate_limited_share']:.3f} |")
+    speeds = [m["final_speed"] for m in result.summaries]
+    says(f"final speeds {min(speeds):.2f}-{max(speeds):.2f} m/s)")
+    errors = {lam: m["slip_error_rms"] for lam, m in zip(lams, result.summaries)}
+    assert min(errors, key=errors.get) == 8
+    says(f"({errors[4]:.7f} at 4/s, {errors[8]:.7f} at the paper's 8/s)")
+    ideal = analytic_run("accel_frozen_snow", True).summary()
+    says(f"With ideal sensors the same run's torque rate is {ideal['torque_rate_rms']:.1f} N m/s.")
+
+
 def test_the_substeps_at_rest() -> None:
     from stctv_bullet.params import TERRAIN_PRESETS, VEHICLE_PRESETS
     from stctv_bullet.plants.analytic import substeps_at_rest

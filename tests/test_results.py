@@ -112,3 +112,47 @@ def test_the_share_in_band_counts_the_rows_from_1_s_on() -> None:
     assert in_band_share(t[:2], slip[:2], 0.2) is None
     # braking: the band lies about the negative target
     assert in_band_share(t, -slip, -0.2) == 3 / 4
+
+
+def test_the_control_effort_over_the_controlled_rows_from_one_second_on() -> None:
+    """Closed forms on a hand-made table: rows at 0, 0.5, ..., 2 s, the one at 1.5 s not
+    controlled. From 1 s on the controlled rows are those at 1 and 2 s: slip errors 0.03 and
+    -0.04, torque changes +100 N m (the actuator's largest step) and -50 N m over 0.5 s."""
+    from stctv_bullet.results import summarize
+
+    t = np.arange(5) * 0.5
+    columns = {"t": t, "va": np.full(5, 3.0), "slip": np.array([0.5, 0.1, 0.23, 0.9, 0.16]),
+               "distance": 3.0 * t, "torque": np.array([0.0, 100.0, 200.0, 300.0, 250.0])}
+    controlled = np.array([True, True, True, False, True])
+    summary = summarize(columns, 0.2, False, controlled, period=0.5, torque_step_max=100.0)
+    assert summary["slip_error_rms"] == pytest.approx(math.sqrt((0.03**2 + 0.04**2) / 2),
+                                                      rel=1e-12)
+    assert summary["torque_rate_rms"] == pytest.approx(math.sqrt((200.0**2 + 100.0**2) / 2),
+                                                       rel=1e-15)
+    assert summary["rate_limited_share"] == 0.5
+    # without the control period or the actuator's step, the torque's two are not known
+    partial = summarize(columns, 0.2, False, controlled)
+    assert partial["slip_error_rms"] == summary["slip_error_rms"]
+    assert partial["torque_rate_rms"] is None and partial["rate_limited_share"] is None
+    # no controlled row from 1 s on: none of the three
+    early = summarize(columns, 0.2, False, t < 1.0, period=0.5, torque_step_max=100.0)
+    assert [early[k] for k in ("slip_error_rms", "torque_rate_rms", "rate_limited_share")] == \
+        [None, None, None]
+
+
+def test_a_run_at_the_rate_limit_counts_every_row_as_rate_limited() -> None:
+    """The actuator's steps, T + step - T, round off the step: they still count (to 1e-9)."""
+    from stctv_bullet.actuator import Actuator
+    from stctv_bullet.results import summarize
+
+    period, rate = 0.001, 100_000.0
+    actuator = Actuator(10_000.0, rate, period, 1234.5678)
+    torque = np.array([actuator.apply(c) for c in [1e9 * (-1) ** (k // 7) for k in range(3000)]])
+    t = np.arange(3000) * period
+    columns = {"t": t, "va": np.ones(3000), "slip": np.full(3000, 0.2), "distance": t,
+               "torque": torque}
+    summary = summarize(columns, 0.2, False, np.ones(3000, bool), period=period,
+                        torque_step_max=rate * period)
+    assert summary["rate_limited_share"] == 1.0
+    assert summary["torque_rate_rms"] == pytest.approx(rate, rel=1e-9)
+    assert summary["slip_error_rms"] == 0.0
