@@ -44,6 +44,9 @@ SERIES_DIFFERENCES: dict[str, str] = {
     "slip_mean_abs_diff_after_1s_all_rows": "-",
 }
 
+#: The suffix of a comparison's relative differences (fractions: 0.03 is 3 %).
+RELATIVE = ".relative_diff"
+
 #: The metrics only a braking run has, and those only the rows under traction control give.
 BRAKING_ONLY = ("stop_time", "stop_distance")
 #: Of the latter, those taken from ``results.IN_BAND_START`` on, which a shorter run has not.
@@ -146,13 +149,26 @@ def parse_check(text: str, units: Mapping[str, str]) -> Check:
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise CheckError(f"--check {text!r}: unknown quantity {name!r}{hint}; allowed: "
                          + ", ".join(units))
+    percent = bound_text.endswith("%")
+    if percent and units[name] != "-":
+        raise CheckError(f"--check {text!r}: a bound in % is for a quantity without a unit "
+                         f"(a fraction); {name} is in {units[name]}")
     try:
-        bound = float(bound_text)
+        bound = float(bound_text.removesuffix("%"))
     except ValueError:
         bound = math.nan
     if not math.isfinite(bound):
         raise CheckError(f"--check {text!r}: the bound {bound_text!r} is no finite number; "
-                         f"allowed: a number in {units[name]}")
+                         f"allowed: a number in {units[name]}" + (", or in %" if units[name] == "-"
+                                                                  else ""))
+    if percent:
+        bound /= 100.0
+    elif name.endswith(RELATIVE) and abs(bound) > 1.0:
+        # compare prints relative differences in per cent: a bound copied from its table
+        # would be a hundred times too wide and never fail
+        raise CheckError(f"--check {text!r}: {name} is a fraction (0.03 is 3 %), so "
+                         f"{bound_text} would be {100 * bound:g} %; write "
+                         f"{format_number(bound / 100)} or {bound_text}%")
     quantity = f"abs({name})" if magnitude else name
     return Check(text=f"{quantity}{op}{bound_text}", name=name, magnitude=magnitude is not None,
                  op=op, bound=bound)
@@ -300,6 +316,10 @@ def check_lines(results: Sequence[CheckResult]) -> list[str]:
     texts = [f"{r.check.quantity} {r.check.op} {r.check.bound:g}" for r in results]
     got = [r.shown() if r.value is None or r.unit == "-" else f"{r.shown()} {r.unit}"
            for r in results]
+    # A relative difference also in per cent, as compare's table prints it.
+    got = [f"{shown} ({100 * r.check.compared(r.value):+.2f} %)"
+           if r.check.name.endswith(RELATIVE) and r.value is not None and math.isfinite(r.value)
+           else shown for shown, r in zip(got, results)]
     width, got_width = max(map(len, texts)), max(map(len, got))
     for text, value, result in zip(texts, got, results):
         lines.append(f"  {text:<{width}}  {value:<{got_width}}  "

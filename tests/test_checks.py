@@ -13,6 +13,8 @@ from conftest import analytic_run, shipped
 
 from stctv_bullet.checks import (
     CheckError,
+    CheckResult,
+    check_lines,
     comparison_names,
     comparison_values,
     evaluate,
@@ -249,3 +251,21 @@ def test_a_check_is_reported_on_one_line_in_its_own_words_with_every_digit(capsy
     assert report[1].split()[3:] == [repr(abs(slip)), "FAILED"] and slip < 0
     assert [c["check"] for c in summary["checks"]] == ["stop_distance<=32.9795",
                                                         "abs(final_slip)<1e-3"]
+
+
+def test_a_bound_in_per_cent_and_the_relative_differences_trap() -> None:
+    """compare prints relative differences in per cent and the checks read fractions: a bound
+    copied from the table (3 for +3.68 %) would be 300 % and never fail, so it is refused with
+    the two ways to write it; a bound in % is a fraction of a quantity without a unit."""
+    names = comparison_names(ENGINES)
+    by_percent = parse_check("abs(final_speed.relative_diff)<=3%", names)
+    assert by_percent.bound == 0.03 and by_percent.text == "abs(final_speed.relative_diff)<=3%"
+    assert parse_check("abs(final_speed.relative_diff)<=0.03", names).bound == 0.03
+    with pytest.raises(CheckError, match=r"is a fraction \(0.03 is 3 %\), so 3 would be 300 %; "
+                                         r"write 0.03 or 3%"):
+        parse_check("abs(final_speed.relative_diff)<=3", names)
+    with pytest.raises(CheckError, match="a bound in % is for a quantity without a unit"):
+        parse_check("final_speed.bullet>=13%", names)
+    assert parse_check("in_band_share>=95%", run_names()).bound == 0.95
+    lines = check_lines([CheckResult(by_percent, -0.0368, "-")])
+    assert "0.0368 (+3.68 %)" in lines[1] and lines[1].endswith("FAILED")
