@@ -47,6 +47,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from . import __version__
 from .actuator import Actuator
 from .controller import (
     ControlLaw,
@@ -73,9 +74,9 @@ from .results import (
     RATE_LIMIT_TOLERANCE,
     ROLLBACK_SPEED,
     STOP_SPEED,
-    SWEEP_TABLE_MARK,
     atomic_write_text,
     format_number,
+    json_text,
     settling_band,
     stopping_point,
 )
@@ -109,6 +110,8 @@ __all__ = [
     "sweep",
     "sweep_scenarios",
     "sweep_csv_text",
+    "sweep_document",
+    "sweep_document_path",
     "worker_count",
     "write_sweep_csv",
 ]
@@ -1173,8 +1176,9 @@ def _engine_summaries(scenarios: list[Scenario], engine: str, workers: int | Non
                                 for scenario in scenarios], workers, finished=progress)
 
 
-def _cell(value: object) -> str:
-    """A CSV cell: empty for None, floats exact (``repr``), booleans as TOML writes them."""
+def cell_text(value: object) -> str:
+    """A setting or metric as a sweep writes it: empty for None, floats exact (``repr``),
+    booleans as TOML writes them."""
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -1185,9 +1189,9 @@ def _cell(value: object) -> str:
 
 
 def sweep_csv_text(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]],
-                   engine: str = ENGINE, checks_failed: Sequence[str] | None = None) -> str:
-    """The CSV of a sweep: a comment line (the engine, the units), a header, one line per
-    combination.
+                   checks_failed: Sequence[str] | None = None) -> str:
+    """The CSV of a sweep: a header, one line per combination (nothing else, so that any CSV
+    reader takes it; the units are in :func:`sweep_document`).
 
     Columns: the swept keys (in the order of the first combination), then :data:`METRIC_UNITS`
     (``stop_time`` and ``stop_distance`` are empty for driving runs, ``settling_time`` and
@@ -1196,35 +1200,69 @@ def sweep_csv_text(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]
     """
     keys = list(rows[0][0]) if rows else []
     metrics = list(METRIC_UNITS)
-    units = ", ".join(f"{m} [{u}]" for m, u in METRIC_UNITS.items() if u)
     out = io.StringIO()
-    out.write(f"{SWEEP_TABLE_MARK}, {engine} engine; units: {units}\n")
     writer = csv.writer(out, lineterminator="\n")
     extra = [] if checks_failed is None else ["checks_failed"]
     writer.writerow(keys + metrics + extra)
     for k, (settings, summary) in enumerate(rows):
-        writer.writerow([_cell(settings.get(key)) for key in keys]
-                        + [_cell(summary.get(m)) for m in metrics]
+        writer.writerow([cell_text(settings.get(key)) for key in keys]
+                        + [cell_text(summary.get(m)) for m in metrics]
                         + ([] if checks_failed is None else [checks_failed[k]]))
     return out.getvalue()
 
 
+def sweep_document(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]],
+                   engine: str = ENGINE, scenario: str = "", source: str = "",
+                   checks: Sequence[str] = ()) -> dict[str, Any]:
+    """What the sweep's table is (the JSON beside it, :func:`sweep_document_path`): the
+    engine, the scenario and its file, the grid's values of each swept key, the number of
+    runs by status, the metrics' units, and the checks the ``checks_failed`` column holds."""
+    keys = list(rows[0][0]) if rows else []
+    grid: dict[str, list[Any]] = {key: [] for key in keys}
+    for settings, _ in rows:
+        for key in keys:
+            if settings.get(key) not in grid[key]:
+                grid[key].append(settings.get(key))
+    statuses: dict[str, int] = {}
+    for _, summary in rows:
+        statuses[summary["status"]] = statuses.get(summary["status"], 0) + 1
+    return {"table": "stctv-bullet sweep", "version": __version__, "engine": engine,
+            "scenario": scenario, "source": source, "runs": len(rows), "grid": grid,
+            "status": dict(sorted(statuses.items())), "units": dict(METRIC_UNITS),
+            "checks": list(checks)}
+
+
+def sweep_document_path(csv_path: str | Path) -> Path:
+    """The JSON beside a sweep's CSV: the same name with ``.json`` for its suffix."""
+    return Path(csv_path).with_suffix(".json")
+
+
 def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]],
                     path: str | Path, engine: str = ENGINE,
-                    checks_failed: Sequence[str] | None = None) -> Path:
-    """Write :func:`sweep_csv_text` to ``path`` atomically; return the path.
+                    checks_failed: Sequence[str] | None = None, *, scenario: str = "",
+                    source: str = "", checks: Sequence[str] = ()) -> Path:
+    """Write :func:`sweep_csv_text` to ``path`` and :func:`sweep_document` beside it
+    (:func:`sweep_document_path`), each atomically; return the CSV's path.
 
     Parameters
     ----------
     rows : sequence of (dict, dict)
         What :func:`sweep` returns.
     path : str or Path
-        The CSV file; its folder must exist.
+        The CSV file; its folder must exist, and its suffix must not be ``.json``.
     engine : str
-        The engine the rows were run on, named in the comment line.
+        The engine the rows were run on.
     checks_failed : sequence of str, optional
         Per row, the checks it failed (:func:`sweep_csv_text`).
+    scenario, source, checks :
+        The swept scenario's name and file, and the checks' texts, for the JSON.
     """
     path = Path(path)
-    atomic_write_text(path, sweep_csv_text(rows, engine, checks_failed))
+    document = sweep_document_path(path)
+    if document == path:
+        raise ValueError(f"{path}: a sweep's table is a CSV, beside which a .json says what it "
+                         "is; give another suffix")
+    atomic_write_text(path, sweep_csv_text(rows, checks_failed))
+    atomic_write_text(document, json_text(sweep_document(rows, engine, scenario, source,
+                                                         checks)))
     return path

@@ -564,7 +564,13 @@ def parse_sweep_grid(texts: Sequence[str]) -> dict[str, list[Any]]:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``sweep``: a grid of parameter sets on one engine, one summary row each."""
-    from .batch import run_sweep, sweep_scenarios, write_sweep_csv
+    from .batch import (
+        cell_text,
+        run_sweep,
+        sweep_document_path,
+        sweep_scenarios,
+        write_sweep_csv,
+    )
     from .checks import failed_checks, run_names
     from .runner import OutputError, prepare_output_dir, progress_bar
     from .scenario import ScenarioError, plain_name, read_scenario_dict, scenario_entry
@@ -588,9 +594,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                            "file results/<name>_sweep.csv; give a plain name or --out")
         default = _default_out("sweep", name, args.engine)
         out = _output_file(args.out, default.name) if args.out else default
+        document = sweep_document_path(out)
+        if document == out:
+            raise CliError(f"--out {out}: the table is a CSV, and {document.name} would be "
+                           f"the JSON beside it that says what it is; give e.g. "
+                           f"{out.with_suffix('.csv')}")
         # Every combination is validated before the folder is made: bad input writes nothing.
         settings, scenarios = sweep_scenarios(base, grid, source=str(path), engine=args.engine)
-        prepare_output_dir(out.parent, [out.name])
+        prepare_output_dir(out.parent, [out.name, document.name])
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set)) from None
     _refuse_checks_no_run_can_have(checks, scenarios)
@@ -608,15 +619,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     failed = [failed_checks(summary, checks) for _, summary in rows] if checks else None
-    write_sweep_csv(rows, out, args.engine, failed)
-    print(f"wrote {out} ({len(rows)} runs)")
+    write_sweep_csv(rows, out, args.engine, failed, scenario=str(name), source=path.name,
+                    checks=[check.text for check in checks])
+    print(f"wrote {out} ({len(rows)} runs)\nwrote {document}")
+
+    def settings_of(k: int) -> str:  # as the table writes them (TOML's true, exact floats)
+        return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())
+
+    unfinished = [k for k, (_, summary) in enumerate(rows) if summary["status"] == "diverged"]
+    if unfinished:  # their rows are numbers of runs cut short: say so where it is seen
+        shown = "; ".join(f"run {k + 1} ({settings_of(k)}): {rows[k][1]['reason']}"
+                          for k in unfinished[:3])
+        more = f"; and {len(unfinished) - 3} more" if len(unfinished) > 3 else ""
+        print(f"note: {len(unfinished)} of {len(rows)} runs did not complete (status "
+              f"diverged): {shown}{more}", file=sys.stderr)
     if not checks:
         return 0
     failing = [(k, text) for k, text in enumerate(failed) if text]
     print(f"checks: {len(rows) - len(failing)} of {len(rows)} runs passed every check")
     for k, text in failing[:10]:
-        settings = ", ".join(f"{key}={value!r}" for key, value in rows[k][0].items())
-        print(f"  run {k + 1} ({settings}): {text}")
+        print(f"  run {k + 1} ({settings_of(k)}): {text}")
     if len(failing) > 10:
         print(f"  ... and {len(failing) - 10} more (the checks_failed column)")
     if failing:
@@ -748,7 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_sweep.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=V1,V2,...",
                          help="values of a key to sweep; several --set make a Cartesian grid")
     p_sweep.add_argument("--out", help="CSV file (default results/<scenario>_sweep.csv; "
-                                        "with --engine bullet, <scenario>_sweep_bullet.csv)")
+                                        "with --engine bullet, <scenario>_sweep_bullet.csv), "
+                                        "and beside it the same name in .json: what it is")
     p_sweep.add_argument("--engine", choices=ENGINES, default="analytic",
                          help="analytic (default): all parameter sets integrated together; "
                               "bullet: one PyBullet run each, [bullet] keys sweepable")

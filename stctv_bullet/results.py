@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -289,16 +290,18 @@ class WrittenRun:
         return float(target)
 
 
-#: How a sweep's summary table begins (its first comment line: ``batch.sweep_csv_text``).
-SWEEP_TABLE_MARK = "# stctv-bullet sweep"
+#: Columns a sweep's summary table has and a trajectory has not (``batch.sweep_csv_text``).
+SWEEP_TABLE_COLUMNS = ("status", "final_speed")
 
 
-def _first_line(path: Path) -> str:
+def _is_sweep_table(path: Path) -> bool:
+    """Whether the file's header is that of a sweep's summary table."""
     try:
         with open(path, encoding="utf-8", errors="replace") as handle:
-            return handle.readline()
+            header = next(csv.reader([handle.readline()]), [])
     except OSError:
-        return ""
+        return False
+    return all(name in header for name in SWEEP_TABLE_COLUMNS) and "t" not in header
 
 
 def read_run(path: str | Path) -> WrittenRun:
@@ -334,7 +337,7 @@ def read_run(path: str | Path) -> WrittenRun:
     except OSError as err:
         raise ValueError(f"{csv_path}: cannot read it ({err.strerror or err})") from None
     except ValueError as err:
-        if _first_line(csv_path).startswith(SWEEP_TABLE_MARK):
+        if _is_sweep_table(csv_path):
             raise ValueError(f"{csv_path}: a sweep's summary table, not a trajectory (a run's "
                              "folder or its trajectory.csv is needed)") from None
         # numpy's reason, up to its advice on loadtxt's options

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import replace
 
@@ -265,10 +266,18 @@ def test_sweep_csv_has_one_row_per_combination(tmp_path) -> None:
     grid = {"scenario.duration": [0.2], "controller.enabled": [True, False],
             "controller.slip_target": [-0.2, "peak"]}
     rows = sweep(base, grid)
-    path = write_sweep_csv(rows, tmp_path / "sweep.csv")
+    path = write_sweep_csv(rows, tmp_path / "sweep.csv", scenario="brake_frozen_snow",
+                           source="brake_frozen_snow.toml", checks=["final_speed<=20"])
     lines = path.read_text().splitlines()
-    assert lines[0].startswith("#") and "final_speed [m/s]" in lines[0]
-    table = list(csv.reader(lines[1:]))
+    # a plain CSV (any reader takes it, csv.DictReader and pandas alike); what it is, beside it
+    document = json.loads((tmp_path / "sweep.json").read_text())
+    assert document["units"]["final_speed"] == "m/s" and document["engine"] == "analytic"
+    assert document["grid"] == {key: [True, False] if key == "controller.enabled" else values
+                                for key, values in grid.items()}
+    assert (document["runs"], document["status"]) == (4, {"completed": 4})
+    assert (document["scenario"], document["checks"]) == ("brake_frozen_snow", ["final_speed<=20"])
+    assert next(iter(csv.DictReader(lines)))["status"] == "completed"
+    table = list(csv.reader(lines))
     assert table[0] == list(grid) + list(METRIC_UNITS)
     assert len(table) - 1 == len(rows) == 4
     header = table[0]
@@ -447,8 +456,7 @@ def test_a_sweep_on_the_bullet_engine_gives_each_single_runs_summary() -> None:
         assert summary == run_scenario(scenario, "bullet").summary()
         assert summary["engine"] == "bullet" and summary["status"] == "completed"
     assert alone[0][1]["final_speed"] != alone[1][1]["final_speed"]
-    text = batch.sweep_csv_text(alone, "bullet")
-    assert text.startswith("# stctv-bullet sweep, bullet engine;")
+    assert batch.sweep_document(alone, "bullet")["engine"] == "bullet"
     with pytest.raises(ValueError, match="unknown engine 'chrono'"):
         run_sweep(settings, scenarios, engine="chrono")
 

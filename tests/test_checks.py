@@ -176,8 +176,7 @@ def test_compare_checks_the_agreement_of_the_engines(tmp_path: Path, capsys) -> 
 def sweep_rows(path: Path) -> list[dict[str, str]]:
     import csv
 
-    return list(csv.DictReader(line for line in path.read_text().splitlines()
-                               if not line.startswith("#")))
+    return list(csv.DictReader(path.read_text().splitlines()))
 
 
 def test_a_sweep_checks_every_run_and_names_those_that_fail(tmp_path: Path, capsys) -> None:

@@ -342,7 +342,7 @@ def test_sweep_writes_one_row_per_combination_equal_to_single_runs(tmp_path: Pat
     assert main(["sweep", "accel_frozen_snow", "--set", "controller.lam=4,16",
                  "--set", "sensors.seed=1,2,3", "--set", "scenario.duration=1.0",
                  "--out", str(out)]) == 0
-    lines = [line for line in out.read_text().splitlines() if not line.startswith("#")]
+    lines = out.read_text().splitlines()
     header = lines[0].split(",")
     assert header[:3] == ["controller.lam", "sensors.seed", "scenario.duration"]
     rows = [dict(zip(header, line.split(","))) for line in lines[1:]]
@@ -377,13 +377,36 @@ def test_sweep_bad_input(args: list[str], words: list[str], tmp_path: Path, caps
     assert not out.exists()
 
 
+def test_a_plain_sweep_says_which_runs_did_not_complete(tmp_path: Path, capsys) -> None:
+    """Up a 20 deg grade the shipped start rolls back (16.2 deg is the steepest its peak
+    climbs): the row is written with status diverged, and a note names it, its settings as
+    the table writes them and its reason; the sweep still exits 0."""
+    out = tmp_path / "grades.csv"
+    assert main(["sweep", "accel_frozen_snow", "--set", "terrain.grade_deg=0,20",
+                 "--set", "sensors.ideal=true", "--set", "scenario.duration=0.3",
+                 "--out", str(out)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("note: 1 of 2 runs did not complete (status diverged): run 2 "
+                              "(terrain.grade_deg=20, sensors.ideal=true, "
+                              "scenario.duration=0.3): t = ")
+    assert "rolled backwards" in err[-1]
+    document = json.loads(out.with_suffix(".json").read_text())
+    assert document["status"] == {"completed": 1, "diverged": 1}
+
+
+def test_a_sweep_table_named_json_is_refused(tmp_path: Path, capsys) -> None:
+    assert main(["sweep", "--set", "controller.lam=4,8", "--out", str(tmp_path / "s.json")]) == 2
+    assert "the table is a CSV" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_sweep_default_out_is_named_after_the_scenario(tmp_path: Path, monkeypatch,
                                                         capsys) -> None:
     monkeypatch.chdir(tmp_path)
     assert main(["sweep", "accel_frozen_snow", "--set", "controller.lam=4,8",
                  "--set", "scenario.duration=0.2", "--workers", "1"]) == 0
     out = Path("results") / "accel_frozen_snow_sweep.csv"
-    assert capsys.readouterr().out == f"wrote {out} (2 runs)\n"
+    assert capsys.readouterr().out == f"wrote {out} (2 runs)\nwrote {out.with_suffix('.json')}\n"
     assert (tmp_path / out).is_file()
 
 
@@ -853,9 +876,8 @@ def test_sweep_on_the_bullet_engine_writes_its_rows(tmp_path: Path, capsys) -> N
                  "--set", "bullet.solver_iterations=10,20", "--set", "scenario.duration=0.5",
                  "--out", str(out)]) == 0
     assert f"wrote {out} (2 runs)" in capsys.readouterr().out
-    lines = out.read_text().splitlines()
-    assert lines[0].startswith("# stctv-bullet sweep, bullet engine;")
-    rows = list(csv.DictReader(lines[1:]))
+    assert json.loads(out.with_suffix(".json").read_text())["engine"] == "bullet"
+    rows = list(csv.DictReader(out.read_text().splitlines()))
     assert [r["bullet.solver_iterations"] for r in rows] == ["10", "20"]
     assert all(r["status"] == "completed" for r in rows)
 
