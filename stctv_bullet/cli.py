@@ -134,7 +134,11 @@ def _blame_set(err: Exception, texts: Sequence[str]) -> str:
     for key in (getattr(err, "key", None), *getattr(err, "related", ())):
         for text in texts:
             if _split_assignment(text, "")[0] == key:
-                return f"{err} (from --set {text!r})"  # !r: one line, whatever it holds
+                # several values, as sweep takes them, are one string to run and compare
+                several = ("; several values are a sweep: stctv-bullet sweep ... --set "
+                           f"{text}" if "," in _split_assignment(text, "")[1]
+                           and "the string" in str(err) else "")
+                return f"{err} (from --set {text!r}){several}"  # !r: one line, whatever it holds
     return str(err)
 
 
@@ -169,7 +173,7 @@ def _print_summary(result: RunResult) -> None:
     rows += [
         ("slip target", m["slip_target"], "-"),
         # settling_time and in_band_share are taken in this band, which follows the target
-        ("settling band", settling_band(m["slip_target"]), "+/- -"),
+        ("band, +/-", settling_band(m["slip_target"]), "-"),
         ("final speed", m["final_speed"], "m/s"),
         ("distance", m["distance"], "m"),
         ("max slip", m["max_slip"], "-"),

@@ -377,6 +377,14 @@ def test_sweep_bad_input(args: list[str], words: list[str], tmp_path: Path, caps
     assert not out.exists()
 
 
+def test_several_values_on_run_point_to_sweep(capsys) -> None:
+    assert main(["run", "--engine", "analytic", "--set", "controller.lam=4,8"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.endswith(
+        "(from --set 'controller.lam=4,8'); several values are a sweep: stctv-bullet sweep "
+        "... --set controller.lam=4,8")
+
+
 def test_a_plain_sweep_says_which_runs_did_not_complete(tmp_path: Path, capsys) -> None:
     """Up a 20 deg grade the shipped start rolls back (16.2 deg is the steepest its peak
     climbs): the row is written with status diverged, and a note names it, its settings as

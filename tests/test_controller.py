@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import shipped
+from conftest import analytic_run, shipped
 from stctv_bullet.actuator import Actuator
 from stctv_bullet.controller import StctvController, saturation, sliding_surface
 from stctv_bullet.estimators import Estimate
@@ -328,3 +328,7 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
     assert [batch.summaries[k]["settling_time"] for k in (1, 3)] == pytest.approx(
         [0.078, 0.121], abs=5e-4)
     assert round(float(np.max(np.abs(runs[1]["s"][1:]))), 3) == 0.012
+    # with the realistic sensors S ripples further, still far inside the layer
+    realistic = analytic_run("accel_frozen_snow", False).trajectory
+    s, phi = realistic.column("s")[1:], realistic.column("phi")[1:]
+    assert round(float(np.max(np.abs(s))), 3) == 0.069 and np.all(np.abs(s) <= phi)
