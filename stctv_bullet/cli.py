@@ -384,9 +384,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
     out = _output_file(args.out, "overlay.png")
     if out.suffix.lower() != ".png":
         raise CliError(f"--out {out}: the figure is a PNG; give a file ending in .png")
+    if args.label and len(args.label) != len(args.runs):
+        raise CliError(f"--label given {len(args.label)} times for {len(args.runs)} runs; "
+                       "give one a run, in the runs' order, or none")
     tables = []
     seen: dict[Path, str] = {}  # the file read, to what named it first
-    for given in args.runs:
+    for given in _expand_comparisons(args.runs, bool(args.label)):
         try:
             run = read_run(given)
         except ValueError as err:
@@ -398,13 +401,19 @@ def cmd_plot(args: argparse.Namespace) -> int:
         if run.summary_problem:
             print(f"note: {run.summary_problem}; the run is labelled {run.label!r}, "
                   "without its slip target", file=sys.stderr)
-        tables.append((run.label, given, run.columns, run.slip_target))
+        tables.append((run.label, given, run.columns, run.slip_target, run))
     labels = [label for label, *_ in tables]
+    differences = _setting_differences([run for *_, run in tables], labels)
     runs = {}
-    for k, (label, given, columns, _) in enumerate(tables):
+    for k, (label, given, columns, _, _) in enumerate(tables):
         # Runs of one scenario on one engine (a sweep of --set values, say) are told apart by
-        # where they were read from, and that by their place in the list if need be.
-        if labels.count(label) > 1:
+        # the settings in which their scenario.toml differ, else by where they were read
+        # from, and that by their place in the list if need be.
+        if args.label:
+            label = args.label[k]
+        elif differences[k]:
+            label = f"{label}: {differences[k]}"
+        elif labels.count(label) > 1:
             label = f"{label} {given}"
         if label in runs:
             label = f"{label} ({k + 1})"
@@ -413,10 +422,51 @@ def cmd_plot(args: argparse.Namespace) -> int:
         prepare_output_dir(out.parent, [out.name])
     except OutputError as err:
         raise CliError(str(err)) from None
-    title = args.title or " vs ".join(runs)
-    plot_comparison(runs, out, title, [target for *_, target in tables])
+    # The legend tells the settings apart: the title names each scenario and engine once.
+    title = args.title or " vs ".join(runs if args.label else dict.fromkeys(labels))
+    plot_comparison(runs, out, title, [target for _, _, _, target, _ in tables])
     print(f"wrote {out}")
     return 0
+
+
+def _expand_comparisons(runs: Sequence[str], labelled: bool) -> list[str]:
+    """The runs to read: a ``compare`` folder (its ``comparison.json`` and a run a
+    subfolder) stands for its runs, one per engine (not with ``--label``, one a run given)."""
+    from .compare import COMPARISON_FILES
+
+    expanded = []
+    for given in runs:
+        folder = Path(given)
+        inside = (sorted(str(sub) for sub in folder.iterdir()
+                         if (sub / "trajectory.csv").is_file())
+                  if (folder / COMPARISON_FILES[0]).is_file()
+                  and not (folder / "trajectory.csv").is_file() else [])
+        if inside and labelled:
+            raise CliError(f"{given}: a comparison holds {len(inside)} runs; with --label, "
+                           f"give them one by one ({', '.join(inside)})")
+        expanded += inside or [given]
+    return expanded
+
+
+def _setting_differences(runs: Sequence[Any], labels: Sequence[str]) -> list[str]:
+    """For each run whose label another run shares, the settings of its ``scenario.toml``
+    in which the runs of that label differ (``controller.lam=4``, TOML's spelling); "" for
+    the others, and for runs without a readable ``scenario.toml``."""
+    from .batch import cell_text
+
+    shown = [""] * len(runs)
+    for label in set(labels):
+        group = [k for k, other in enumerate(labels) if other == label]
+        settings = [runs[k].settings() for k in group]
+        if len(group) < 2 or any(s is None for s in settings):
+            continue
+        keys = [key for key in settings[0] if key != "scenario.description"
+                and len({repr(s.get(key)) for s in settings}) > 1]
+        keys += [key for s in settings[1:] for key in s if key not in settings[0]
+                 and key not in keys]  # a table only some have ([terrain_change])
+        for k, values in zip(group, settings):
+            shown[k] = ", ".join(f"{key}={cell_text(values.get(key))}" for key in keys)
+    return shown
 
 
 def cmd_terrain(args: argparse.Namespace) -> int:
@@ -751,6 +801,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_plot.add_argument("--out", default="results/overlay.png",
                         help="PNG file (default results/overlay.png)")
     p_plot.add_argument("--title", help="figure title (default: the runs' labels)")
+    p_plot.add_argument("--label", action="append", default=[], metavar="TEXT",
+                        help="a run's label, once a run in their order (default: scenario "
+                             "[engine], with the settings in which runs of one scenario and "
+                             "engine differ)")
     p_plot.set_defaults(func=cmd_plot)
 
     p_ter = sub.add_parser(

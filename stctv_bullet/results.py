@@ -7,6 +7,7 @@ import json
 import math
 import os
 import tempfile
+import tomllib
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -278,6 +279,17 @@ class WrittenRun:
         name = resolved.parent.name if resolved.name == "trajectory.csv" else resolved.name
         # matplotlib leaves a label starting with "_" out of the legend
         return name if name and not name.startswith("_") else str(resolved)
+
+    def settings(self) -> dict[str, Any] | None:
+        """The run's scenario, ``table.key`` to value, from the ``scenario.toml`` beside its
+        trajectory (``run`` writes one); None where there is none or it cannot be read."""
+        try:
+            tables = tomllib.loads((self.path.parent / "scenario.toml").read_text(
+                encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            return None
+        return {f"{table}.{key}": value for table, values in tables.items()
+                if isinstance(values, dict) for key, value in values.items()}
 
     @property
     def slip_target(self) -> float | None:

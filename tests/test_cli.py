@@ -804,6 +804,48 @@ def test_plot_names_the_runs_of_a_compare_folder(tmp_path: Path, capsys) -> None
                           str(folder / "analytic"), str(folder / "bullet"))
 
 
+def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
+        tmp_path: Path, monkeypatch, capsys) -> None:
+    """Tuning runs of one scenario and engine: each label gets the keys of scenario.toml whose
+    values differ (as TOML writes them), and the title names the scenario once; --label gives
+    the labels instead, one a run; a compare folder stands for its runs."""
+    from stctv_bullet import plots
+
+    drawn: list[tuple[list[str], str]] = []
+    monkeypatch.setattr(plots, "plot_comparison",
+                        lambda runs, path, title, targets: drawn.append((list(runs), title)))
+    for name, sets in (("lam4", ["controller.lam=4"]),
+                       ("lam16", ["controller.lam=16", "sensors.seed=3"]),
+                       ("no_tc", [])):
+        scenario = "accel_frozen_snow_no_tc" if name == "no_tc" else "accel_frozen_snow"
+        assert main(["run", scenario, "--engine", "analytic", "--out", str(tmp_path / name),
+                     "--set", "scenario.duration=0.05",
+                     *[arg for text in sets for arg in ("--set", text)]]) == 0
+    runs = [str(tmp_path / name) for name in ("lam4", "lam16", "no_tc")]
+    out = ["--out", str(tmp_path / "o.png")]
+    assert main(["plot", *runs, *out]) == 0
+    labels, title = drawn[-1]
+    assert labels == [
+        "accel_frozen_snow [analytic]: controller.lam=4.0, sensors.seed=1",
+        "accel_frozen_snow [analytic]: controller.lam=16.0, sensors.seed=3",
+        "accel_frozen_snow_no_tc [analytic]"]
+    assert title == "accel_frozen_snow [analytic] vs accel_frozen_snow_no_tc [analytic]"
+    assert main(["plot", *runs, *out, "--label", "slow", "--label", "fast",
+                 "--label", "open"]) == 0
+    assert drawn[-1] == (["slow", "fast", "open"], "slow vs fast vs open")
+    assert main(["plot", *runs, *out, "--label", "slow"]) == 2
+    assert "--label given 1 times for 3 runs" in capsys.readouterr().err
+    # a compare folder: its comparison.json and a run a subfolder
+    folder = tmp_path / "cmp"
+    for engine, run in (("analytic", "lam4"), ("bullet", "lam16")):
+        (folder / engine).mkdir(parents=True)
+        for file in ("trajectory.csv", "summary.json"):
+            (folder / engine / file).write_bytes((tmp_path / run / file).read_bytes())
+    (folder / "comparison.json").write_text("{}")
+    assert main(["plot", str(folder), *out]) == 0
+    assert len(drawn[-1][0]) == 2  # labelled by folder: no scenario.toml in them
+
+
 def test_plot_an_unreadable_table_is_one_line(written_runs, tmp_path: Path, monkeypatch,
                                               capsys) -> None:
     from stctv_bullet import results
