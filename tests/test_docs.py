@@ -57,7 +57,7 @@ def test_readme_names_every_key_of_every_scenario_table(table: str) -> None:
 def test_readme_names_every_column_of_the_sweep_table() -> None:
     readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     start = readme.index("writes one CSV row per combination")
-    sentence = readme[start:readme.index("first line)", start)]
+    sentence = readme[start:readme.index("The CSV is a plain table", start)]
     missing = [name for name in METRIC_UNITS if f"`{name}`" not in sentence]
     assert not missing, f"the README's sweep section leaves out {', '.join(missing)}"
     # in the table's order
