@@ -126,6 +126,19 @@ def _caution(runs: Sequence[Scenario], engines: Sequence[str]) -> None:
             print(f"note: {runs[0].source}: {count}{notes[0]}", file=sys.stderr)
 
 
+def _note_unread(keys: Sequence[str], runs: Sequence[Scenario]) -> None:
+    """A ``note:`` on stderr for each key given with ``--set`` that changes nothing the
+    vehicle does in some of the runs (``scenario.unread_in_scenario``); the command goes on."""
+    from .scenario import unread_in_scenario
+
+    for key in dict.fromkeys(keys):
+        reasons = [reason for reason in (unread_in_scenario(key, run) for run in runs) if reason]
+        if reasons:
+            count = f" in {len(reasons)} of {len(runs)} runs" if len(runs) > 1 else ""
+            print(f"note: --set {key} changes nothing the vehicle does{count}: {reasons[0]}",
+                  file=sys.stderr)
+
+
 def _blame_set(err: Exception, texts: Sequence[str]) -> str:
     """A scenario error's line, naming the ``--set`` argument (one of ``texts``, already
     parsed once) when that is where the bad value came from: the message names the file,
@@ -273,6 +286,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except OutputError as err:
         raise CliError(str(err)) from None
     _caution([scenario], [args.engine])
+    _note_unread([_split_assignment(text, "")[0] for text in args.set], [scenario])
     result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
     outcome = evaluate(checks, run_values(result.summary()), run_names())
     try:
@@ -348,6 +362,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     except OutputError as err:
         raise CliError(str(err)) from None
     _caution([scenario], ENGINES)
+    _note_unread([_split_assignment(text, "")[0] for text in args.set], [scenario])
     # The folder never mixes two comparisons: one that stops early (a run diverged) must not
     # leave the last comparison's other run and figures beside its own.
     for name in files:
@@ -660,6 +675,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise CliError(_blame_set(err, args.set)) from None
     _refuse_checks_no_run_can_have(checks, scenarios)
     _caution(scenarios, [args.engine])
+    _note_unread(list(grid), scenarios)
     if args.engine == "analytic":
         # Simulated seconds of the batch (all parameter sets advance together).
         bar, progress = progress_bar(f"sweep {name}", None,

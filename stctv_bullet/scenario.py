@@ -838,6 +838,30 @@ def unread_by_engine(key: str, engine: str) -> str:
     return ""
 
 
+#: The ``[sensors]`` keys that ideal sensors do not read: the truth passes through (the
+#: ground-speed filter, ``speed_filter_time``, still runs on it).
+IDEAL_SENSORS_UNREAD = ("seed", "encoder_counts", "encoder_min_window", "encoder_min_counts",
+                        "encoder_max_window", "radar_noise", "radar_min_speed", "accel_noise",
+                        "accel_bias")
+#: The ``[controller]`` keys of the law and its estimator, which change nothing the vehicle
+#: does when the controller is off (its ``s`` and ``phi`` columns still follow them); the
+#: actuator's limits still apply to the driver's torque.
+LAW_KEYS = ("slip_target", "eta", "lam", "phi0", "estimator", "brake_release_speed",
+            "per_side", "grade_known")
+
+
+def unread_in_scenario(key: str, scenario: Scenario) -> str:
+    """Why the ``table.key`` setting changes nothing the vehicle does in ``scenario`` ("" when
+    it may): a sensor's noise with ideal sensors, the law's gains without traction control."""
+    table, _, name = key.partition(".")
+    if table == "sensors" and name in IDEAL_SENSORS_UNREAD and scenario.sensors.ideal:
+        return "the sensors are ideal (sensors.ideal = true: the truth passes through)"
+    if table == "controller" and name in LAW_KEYS and not scenario.controller.enabled:
+        return ("traction control is off (controller.enabled = false: the driver's torque "
+                "goes to the sprockets; only the s and phi columns follow the law's keys)")
+    return ""
+
+
 def apply_overrides(data: dict, overrides: dict[str, object]) -> dict:
     """Set dotted keys in a copy of a parsed scenario.
 

@@ -385,6 +385,23 @@ def test_several_values_on_run_point_to_sweep(capsys) -> None:
         "... --set controller.lam=4,8")
 
 
+def test_a_setting_that_changes_nothing_gets_a_note(tmp_path: Path, capsys) -> None:
+    """A sweep of a sensor's noise over ideal and realistic sensors: the ideal half of the
+    rows cannot differ, and the note says so with the count; a run's law gains without
+    traction control the same."""
+    assert main(["sweep", "brake_frozen_snow", "--set", "sensors.ideal=true,false",
+                 "--set", "sensors.accel_noise=0.05,0.2", "--set", "scenario.duration=0.05",
+                 "--out", str(tmp_path / "s.csv")]) == 0
+    assert ("note: --set sensors.accel_noise changes nothing the vehicle does in 2 of 4 runs: "
+            "the sensors are ideal") in capsys.readouterr().err
+    assert main(["run", "accel_frozen_snow_no_tc", "--engine", "analytic", "--set",
+                 "controller.lam=3", "--set", "scenario.duration=0.05",
+                 "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err
+    assert "note: --set controller.lam changes nothing the vehicle does: traction control is "\
+           "off" in err and "--set scenario.duration" not in err
+
+
 def test_a_plain_sweep_says_which_runs_did_not_complete(tmp_path: Path, capsys) -> None:
     """Up a 20 deg grade the shipped start rolls back (16.2 deg is the steepest its peak
     climbs): the row is written with status diverged, and a note names it, its settings as
