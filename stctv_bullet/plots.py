@@ -132,13 +132,19 @@ def run_figure(
 
     ax_slip.plot(t, columns["slip_meas"], color="0.7", lw=0.8, label="measured")
     ax_slip.plot(t, columns["slip"], color="C0", lw=1.5, label="true")
-    ax_slip.axhline(slip_target, color="C3", ls="--", lw=1.0, label=f"target i_d = {slip_target:g}")
+    # Target and peaks to the same digits: a target "peak" reads as the peak.
+    ax_slip.axhline(slip_target, color="C3", ls="--", lw=1.0,
+                    label=f"target i_d = {slip_target:.4g}")
     first_peak = (f"{start_ground or 'first ground'}'s peak" if new_peak_slip is not None
                   else "traction peak")
-    ax_slip.axhline(peak_slip, color="C2", ls=":", lw=1.0, label=f"{first_peak} {peak_slip:.3f}")
+    ax_slip.axhline(peak_slip, color="C2", ls=":", lw=1.0, label=f"{first_peak} {peak_slip:.4g}")
     if new_peak_slip is not None:
         ax_slip.axhline(new_peak_slip, color="C2", ls="-.", lw=1.0,
-                        label=f"{new_ground or 'new ground'}'s peak {new_peak_slip:.3f}")
+                        label=f"{new_ground or 'new ground'}'s peak {new_peak_slip:.4g}")
+    active = columns.get("tc_active")
+    if active is not None:
+        _mark_drivers_rows(ax_slip, t, columns["slip"], active > 0.5,
+                           [slip_target, peak_slip] + ([new_peak_slip] if new_peak_slip else []))
     ax_slip.set_ylabel("slip ratio (-)")
     ax_slip.set_title(_wrapped(title))
     ax_slip.legend(loc="best", fontsize=8)
@@ -187,6 +193,43 @@ def run_figure(
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def slip_axis_limits(slip: np.ndarray, controlled: np.ndarray,
+                     marks: Sequence[float]) -> tuple[float, float] | None:
+    """The slip panel's range when the rows the driver's demand set would squeeze the
+    controlled ones into a sliver (an anti-lock stop's locked track at -1 beside a target of
+    -0.018): the controlled rows' range with the marked slips, padded; None to keep the full
+    range (it is less than four times that)."""
+    held = slip[controlled]
+    if len(held) == 0 or len(held) == len(slip):
+        return None
+    lo = min(float(np.min(held)), *marks)
+    hi = max(float(np.max(held)), *marks)
+    pad = max(0.3 * (hi - lo), 0.01)
+    if float(np.max(slip) - np.min(slip)) <= 4.0 * (hi - lo + 2.0 * pad):
+        return None
+    return lo - pad, hi + pad
+
+
+def _mark_drivers_rows(ax: Axes, t: np.ndarray, slip: np.ndarray, controlled: np.ndarray,
+                       marks: Sequence[float]) -> None:
+    """Grey the rows in which the driver's demand, not the controller, set the torque (where
+    some rows are the controller's), and narrow the slip axis to the controlled rows where
+    the others would squeeze them (:func:`slip_axis_limits`), saying how far the slip went."""
+    if not np.any(controlled) or np.all(controlled):
+        return
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], (~controlled).astype(int), [0]))))
+    step = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    for k, (start, end) in enumerate(zip(edges[::2], edges[1::2])):
+        ax.axvspan(t[start], t[end - 1] + step, color="0.85", lw=0,
+                   label="the driver's demand (TC not acting)" if k == 0 else None)
+    limits = slip_axis_limits(slip, controlled, marks)
+    if limits is not None:
+        ax.set_ylim(*limits)
+        ax.plot([], [], " ", label=f"the axis narrowed; the slip spans {float(np.min(slip)):.3g} to "
+                                   f"{float(np.max(slip)):.3g}")
+    ax.legend(loc="best", fontsize=8)
 
 
 #: Longest title line (characters): what an 8-inch figure holds at the title's font size

@@ -104,3 +104,29 @@ def test_a_long_title_is_broken_into_lines_that_fit() -> None:
     assert len(shown.splitlines()) >= 2
     assert all(len(line) <= TITLE_WIDTH for line in shown.splitlines())
     assert " ".join(shown.split()) == " ".join(title.split())
+
+
+def test_the_slip_axis_narrows_to_the_controlled_rows_where_a_lock_would_squeeze_them() -> None:
+    """An anti-lock stop on stiff snow: the controller holds -0.018 and the driver's brake
+    locks the track at -1 at the end. The panel's range is then the controlled rows' (with the
+    target and the peak) padded, and the driver's rows are greyed; on frozen snow (target
+    -0.2, lock at -1: within four times the controlled range) the range stays whole."""
+    from stctv_bullet.plots import slip_axis_limits
+
+    t = np.arange(100) * 0.01
+    controlled = t < 0.9
+    rise = 1.0 - np.exp(-20.0 * t)  # from slip 0 at the start, as a stop does
+    slip = np.where(controlled, -0.018 * rise + 0.004 * np.sin(t * 40), -1.0)
+    lo, hi = slip_axis_limits(slip, controlled, [-0.01756, -0.01756])
+    assert lo < -0.022 and hi > 0.0 and hi - lo < 0.06
+    assert slip_axis_limits(slip, np.ones(100, bool), [-0.018]) is None  # no driver's rows
+    frozen = np.where(controlled, -0.2 * rise + 0.004 * np.sin(t * 40), -1.0)
+    assert slip_axis_limits(frozen, controlled, [-0.2, -0.2002]) is None
+    columns = analytic_run("brake_frozen_snow", True).trajectory.as_dict()
+    locked = columns["tc_active"] < 0.5
+    assert 0 < np.count_nonzero(locked) < len(locked)
+    fig = run_figure(columns, "t", -0.2, -0.2002)
+    ax_slip = fig.axes[0]
+    labels = ax_slip.get_legend_handles_labels()[1]
+    assert "the driver's demand (TC not acting)" in labels
+    assert "target i_d = -0.2" in labels and "traction peak -0.2002" in labels
