@@ -831,13 +831,16 @@ def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
     drawn: list[tuple[list[str], str]] = []
     monkeypatch.setattr(plots, "plot_comparison",
                         lambda runs, path, title, targets: drawn.append((list(runs), title)))
+    from stctv_bullet.cli import load
+    from stctv_bullet.runner import run_scenario, write_run
+
     for name, sets in (("lam4", ["controller.lam=4"]),
                        ("lam16", ["controller.lam=16", "sensors.seed=3"]),
                        ("no_tc", [])):
         scenario = "accel_frozen_snow_no_tc" if name == "no_tc" else "accel_frozen_snow"
-        assert main(["run", scenario, "--engine", "analytic", "--out", str(tmp_path / name),
-                     "--set", "scenario.duration=0.05",
-                     *[arg for text in sets for arg in ("--set", text)]]) == 0
+        # as run writes them, less the figure
+        write_run(run_scenario(load(scenario, ["scenario.duration=0.05", *sets]), "analytic"),
+                  tmp_path / name, plot=False)
     runs = [str(tmp_path / name) for name in ("lam4", "lam16", "no_tc")]
     out = ["--out", str(tmp_path / "o.png")]
     assert main(["plot", *runs, *out]) == 0
