@@ -691,7 +691,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     failed = [failed_checks(summary, checks) for _, summary in rows] if checks else None
     write_sweep_csv(rows, out, args.engine, failed, scenario=str(name), source=path.name,
                     checks=[check.text for check in checks])
-    print(f"wrote {out} ({len(rows)} runs)\nwrote {document}")
+    print(f"wrote {out} ({len(rows)} runs on the {args.engine} engine)\nwrote {document}")
 
     def settings_of(k: int) -> str:  # as the table writes them (TOML's true, exact floats)
         return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())

@@ -431,7 +431,8 @@ def test_sweep_default_out_is_named_after_the_scenario(tmp_path: Path, monkeypat
     assert main(["sweep", "accel_frozen_snow", "--set", "controller.lam=4,8",
                  "--set", "scenario.duration=0.2", "--workers", "1"]) == 0
     out = Path("results") / "accel_frozen_snow_sweep.csv"
-    assert capsys.readouterr().out == f"wrote {out} (2 runs)\nwrote {out.with_suffix('.json')}\n"
+    assert capsys.readouterr().out == (f"wrote {out} (2 runs on the analytic engine)\n"
+                                       f"wrote {out.with_suffix('.json')}\n")
     assert (tmp_path / out).is_file()
 
 
@@ -945,7 +946,7 @@ def test_sweep_on_the_bullet_engine_writes_its_rows(tmp_path: Path, capsys) -> N
     assert main(["sweep", "accel_frozen_snow", "--engine", "bullet", "--workers", "1",
                  "--set", "bullet.solver_iterations=10,20", "--set", "scenario.duration=0.5",
                  "--out", str(out)]) == 0
-    assert f"wrote {out} (2 runs)" in capsys.readouterr().out
+    assert f"wrote {out} (2 runs on the bullet engine)" in capsys.readouterr().out
     assert json.loads(out.with_suffix(".json").read_text())["engine"] == "bullet"
     rows = list(csv.DictReader(out.read_text().splitlines()))
     assert [r["bullet.solver_iterations"] for r in rows] == ["10", "20"]
