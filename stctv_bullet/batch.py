@@ -1213,34 +1213,41 @@ def sweep_csv_text(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]
 
 def sweep_document(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]],
                    engine: str = ENGINE, scenario: str = "", source: str = "",
-                   checks: Sequence[str] = ()) -> dict[str, Any]:
+                   checks: Sequence[str] = (),
+                   grid: Mapping[str, Sequence[object]] | None = None) -> dict[str, Any]:
     """What the sweep's table is (the JSON beside it, :func:`sweep_document_path`): the
-    engine, the scenario and its file, the grid's values of each swept key, the number of
-    runs by status, the metrics' units, and the checks the ``checks_failed`` column holds."""
-    keys = list(rows[0][0]) if rows else []
-    grid: dict[str, list[Any]] = {key: [] for key in keys}
-    for settings, _ in rows:
-        for key in keys:
-            if settings.get(key) not in grid[key]:
-                grid[key].append(settings.get(key))
+    engine, the scenario and its file, the grid (each swept key with its values as given, in
+    the table's order; by default the values the rows hold), the number of runs by status,
+    the metrics' units, and the checks the ``checks_failed`` column holds."""
+    if grid is None:
+        keys = list(rows[0][0]) if rows else []
+        grid = {key: list(dict.fromkeys(settings.get(key) for settings, _ in rows))
+                for key in keys}
     statuses: dict[str, int] = {}
     for _, summary in rows:
         statuses[summary["status"]] = statuses.get(summary["status"], 0) + 1
     return {"table": "stctv-bullet sweep", "version": __version__, "engine": engine,
-            "scenario": scenario, "source": source, "runs": len(rows), "grid": grid,
+            "scenario": scenario, "source": source, "runs": len(rows),
+            # a list: the file's keys are sorted, the grid's order is the table's
+            "grid": [{"key": key, "values": list(values)} for key, values in grid.items()],
             "status": dict(sorted(statuses.items())), "units": dict(METRIC_UNITS),
             "checks": list(checks)}
 
 
 def sweep_document_path(csv_path: str | Path) -> Path:
-    """The JSON beside a sweep's CSV: the same name with ``.json`` for its suffix."""
-    return Path(csv_path).with_suffix(".json")
+    """The JSON beside a sweep's CSV: ``.csv`` replaced by ``.json``, or ``.json`` added to
+    a name without that suffix (``eta0.5`` -> ``eta0.5.json``, not ``eta0.json``)."""
+    path = Path(csv_path)
+    if path.suffix.lower() == ".csv":
+        return path.with_suffix(".json")
+    return path.with_name(path.name + ".json")
 
 
 def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]],
                     path: str | Path, engine: str = ENGINE,
                     checks_failed: Sequence[str] | None = None, *, scenario: str = "",
-                    source: str = "", checks: Sequence[str] = ()) -> Path:
+                    source: str = "", checks: Sequence[str] = (),
+                    grid: Mapping[str, Sequence[object]] | None = None) -> Path:
     """Write :func:`sweep_csv_text` to ``path`` and :func:`sweep_document` beside it
     (:func:`sweep_document_path`), each atomically; return the CSV's path.
 
@@ -1254,15 +1261,15 @@ def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]
         The engine the rows were run on.
     checks_failed : sequence of str, optional
         Per row, the checks it failed (:func:`sweep_csv_text`).
-    scenario, source, checks :
-        The swept scenario's name and file, and the checks' texts, for the JSON.
+    scenario, source, checks, grid :
+        The swept scenario's name and file, the checks' texts and the grid as given, for the
+        JSON (:func:`sweep_document`).
     """
     path = Path(path)
-    document = sweep_document_path(path)
-    if document == path:
+    if path.suffix.lower() == ".json":
         raise ValueError(f"{path}: a sweep's table is a CSV, beside which a .json says what it "
                          "is; give another suffix")
     atomic_write_text(path, sweep_csv_text(rows, checks_failed))
-    atomic_write_text(document, json_text(sweep_document(rows, engine, scenario, source,
-                                                         checks)))
+    atomic_write_text(sweep_document_path(path),
+                      json_text(sweep_document(rows, engine, scenario, source, checks, grid)))
     return path

@@ -217,8 +217,9 @@ def why_no_value(check: Check, scenario: Scenario) -> str:
     if metric in CONTROLLED_ONLY and not scenario.controller.enabled:
         return (f"{scenario.name} runs without traction control, which gives no {metric} (it "
                 "is taken over the rows in which the controller set the torque)")
-    if metric in FROM_BAND_START and scenario.run.duration < IN_BAND_START:
-        return (f"{scenario.name} lasts {scenario.run.duration:g} s, which gives no {metric} "
+    last_row = scenario.run.tick_time(scenario.run.ticks)  # a row a control period
+    if metric in FROM_BAND_START and last_row < IN_BAND_START:
+        return (f"{scenario.name}'s last row is at {last_row:.4g} s, which gives no {metric} "
                 f"(it is taken from {IN_BAND_START:g} s on)")
     return ""
 

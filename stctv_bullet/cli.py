@@ -399,12 +399,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
     out = _output_file(args.out, "overlay.png")
     if out.suffix.lower() != ".png":
         raise CliError(f"--out {out}: the figure is a PNG; give a file ending in .png")
-    if args.label and len(args.label) != len(args.runs):
-        raise CliError(f"--label given {len(args.label)} times for {len(args.runs)} runs; "
+    given_runs = _expand_comparisons(args.runs, bool(args.label))
+    if args.label and len(args.label) != len(given_runs):
+        raise CliError(f"--label given {len(args.label)} times for {len(given_runs)} runs; "
                        "give one a run, in the runs' order, or none")
+    for label in args.label:
+        if label.startswith("_"):  # matplotlib leaves such a label out of the legend
+            raise CliError(f"--label {label!r}: a label cannot begin with '_', which the "
+                           "figure's legend leaves out; begin it otherwise")
     tables = []
     seen: dict[Path, str] = {}  # the file read, to what named it first
-    for given in _expand_comparisons(args.runs, bool(args.label)):
+    for given in given_runs:
         try:
             run = read_run(given)
         except ValueError as err:
@@ -521,16 +526,17 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     columns = curve_columns(grounds)
     document = curve_document(grounds)
     csv_path, json_path, png_path = (out / name for name in TERRAIN_FILES)
-    lines = [",".join(columns)]
-    lines += [",".join(format_number(value) for value in row) for row in zip(*columns.values())]
-    atomic_write_text(csv_path, "\n".join(lines) + "\n")
-    atomic_write_text(json_path, json_text(document))
     entries = document["grounds"]
     curves = [TerrainCurve(entry["label"], columns["slip"], columns[entry["columns"][0]],
                            entry["peak_slip"], entry["peak_traction_ratio"], entry["slip_target"])
               for entry in entries]
+    # The figure first: what can fail on the user's words fails before any file is written.
     plot_terrain(curves, png_path, _terrain_title(grounds))
-    print(f"wrote {csv_path}\nwrote {json_path}\nwrote {png_path}")
+    lines = [",".join(columns)]
+    lines += [",".join(format_number(value) for value in row) for row in zip(*columns.values())]
+    atomic_write_text(csv_path, "\n".join(lines) + "\n")
+    atomic_write_text(json_path, json_text(document))
+    print(f"wrote {png_path}\nwrote {csv_path}\nwrote {json_path}")
     for entry in entries:
         if len(entries) > 1:
             print(f"{entry['label']}: columns {', '.join(entry['columns'])}")
@@ -540,9 +546,10 @@ def cmd_terrain(args: argparse.Namespace) -> int:
         print(f"  steepest grade at the peak slip: {entry['steepest_grade_deg']:.1f} deg "
               f"at 1 m/s, {entry['steepest_grade_at_rest_deg']:.1f} deg with no resistance")
         if entry["slip_target"] is not None:
+            share = entry["share_of_peak_at_target"]  # None on a ground with no traction
             print(f"  at the slip target {entry['slip_target']:g}: H/W "
                   f"{entry['traction_ratio_at_target']:.4f}, "
-                  f"{100.0 * entry['share_of_peak_at_target']:.1f} % of the peak")
+                  + ("no peak to share" if share is None else f"{100.0 * share:.1f} % of the peak"))
     return 0
 
 
@@ -664,10 +671,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         default = _default_out("sweep", name, args.engine)
         out = _output_file(args.out, default.name) if args.out else default
         document = sweep_document_path(out)
-        if document == out:
-            raise CliError(f"--out {out}: the table is a CSV, and {document.name} would be "
-                           f"the JSON beside it that says what it is; give e.g. "
-                           f"{out.with_suffix('.csv')}")
+        if out.suffix.lower() == ".json":
+            raise CliError(f"--out {out}: the table is a CSV, beside which a .json says what "
+                           f"it is; give e.g. {out.with_suffix('.csv')}")
         # Every combination is validated before the folder is made: bad input writes nothing.
         settings, scenarios = sweep_scenarios(base, grid, source=str(path), engine=args.engine)
         prepare_output_dir(out.parent, [out.name, document.name])
@@ -690,7 +696,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         bar.close()
     failed = [failed_checks(summary, checks) for _, summary in rows] if checks else None
     write_sweep_csv(rows, out, args.engine, failed, scenario=str(name), source=path.name,
-                    checks=[check.text for check in checks])
+                    checks=[check.text for check in checks], grid=grid)
     print(f"wrote {out} ({len(rows)} runs on the {args.engine} engine)\nwrote {document}")
 
     def settings_of(k: int) -> str:  # as the table writes them (TOML's true, exact floats)

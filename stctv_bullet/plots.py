@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 
 from .results import atomic_write_bytes, time_reached
 
@@ -33,6 +34,17 @@ class TerrainCurve(NamedTuple):
     peak_ratio: float
     #: The slip a scenario's controller holds on this ground (-), or None.
     slip_target: float | None = None
+
+
+def _lay_out(fig: Figure) -> None:
+    """Take every text as written, then fit the panels (``tight_layout``).
+
+    Names, titles and labels are the user's words: a "$" in them is a dollar sign, not
+    matplotlib's mathematics, whose parser fails on "a$^$b" when the text is laid out.
+    """
+    for text in fig.findobj(Text):
+        text.set_parse_math(False)
+    fig.tight_layout()
 
 
 def _save(fig: Figure, path: str | Path) -> None:
@@ -191,7 +203,7 @@ def run_figure(
         ax_slip.legend(loc="best", fontsize=8)
     for ax in (ax_slip, ax_speed, ax_force, ax_torque, ax_s):
         ax.grid(True, alpha=0.3)
-    fig.tight_layout()
+    _lay_out(fig)
     return fig
 
 
@@ -287,7 +299,7 @@ def plot_terrain(curves: Sequence[TerrainCurve], path: str | Path, title: str) -
     ax.set_title(_wrapped(title))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small" if several else None)
-    fig.tight_layout()
+    _lay_out(fig)
     _save(fig, path)
 
 
@@ -359,5 +371,5 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    _lay_out(fig)
     return fig

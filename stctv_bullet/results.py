@@ -9,7 +9,7 @@ import os
 import tempfile
 import tomllib
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -397,6 +397,12 @@ def settling_time(t: np.ndarray, slip: np.ndarray, target: float,
     return float(t[last + 1])
 
 
+def _worst(values: Iterable[float | None]) -> float | None:
+    """The largest of values that are all numbers or all None (the sides of one run)."""
+    numbers = [value for value in values if value is not None]
+    return max(numbers) if numbers else None
+
+
 def _finite_or_none(x: float | None) -> float | None:
     if x is None or not math.isfinite(x):
         return None
@@ -444,8 +450,12 @@ def summarize(
     held = slip[mask]  # the rows the controller set
     summary["settling_time"] = settling_time(t[mask], held, slip_target) if len(held) else None
     summary["in_band_share"] = in_band_share(t[mask], held, slip_target)
-    summary.update(control_effort(t, slip, columns.get("torque"), mask, slip_target, period,
-                                  torque_step_max))
+    # With [controller] per_side each sprocket has its own actuator: the worse side counts
+    # (the two sides' mean, the torque column, can hide opposite moves).
+    sides = [columns[name] for name in ("torque_left", "torque_right") if name in columns]
+    efforts = [control_effort(t, slip, torque, mask, slip_target, period, torque_step_max)
+               for torque in (sides or [columns.get("torque")])]
+    summary.update({key: _worst(effort[key] for effort in efforts) for key in efforts[0]})
     summary["final_slip"] = float(held[-1]) if len(held) else None
     # The deepest slip while the controller held it: what an anti-lock run is judged by, as
     # max_slip takes in the driver's locked brake at the end.
@@ -496,6 +506,9 @@ def control_effort(t: np.ndarray, slip: np.ndarray, torque: np.ndarray | None,
     - ``rate_limited_share`` (-): the share of those rows whose change is the actuator's
       largest (``torque_rate_max`` times the period, to 1e-9): the law asking for more than
       the actuator gives.
+
+    :func:`summarize` takes the torque's two of each sprocket's torque where the run has one
+    a side (``[controller] per_side``), the larger of the two sides.
 
     Each is None without such rows (or without ``torque``, ``period`` or ``torque_step_max``
     for the torque's). The sums run row by row (``np.cumsum``), as the batch gathers them.

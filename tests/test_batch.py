@@ -272,8 +272,13 @@ def test_sweep_csv_has_one_row_per_combination(tmp_path) -> None:
     # a plain CSV (any reader takes it, csv.DictReader and pandas alike); what it is, beside it
     document = json.loads((tmp_path / "sweep.json").read_text())
     assert document["units"]["final_speed"] == "m/s" and document["engine"] == "analytic"
-    assert document["grid"] == {key: [True, False] if key == "controller.enabled" else values
-                                for key, values in grid.items()}
+    assert document["grid"] == [{"key": key, "values": values} for key, values in grid.items()]
+    # the grid as given, in the table's order, where the sweep passes it (values may repeat)
+    again = batch.sweep_document(rows, grid={"scenario.duration": [0.2, 0.2]})
+    assert again["grid"] == [{"key": "scenario.duration", "values": [0.2, 0.2]}]
+    assert batch.sweep_document_path(tmp_path / "eta0.5") == tmp_path / "eta0.5.json"
+    with pytest.raises(ValueError, match="a sweep's table is a CSV"):
+        write_sweep_csv(rows, tmp_path / "s.JSON")
     assert (document["runs"], document["status"]) == (4, {"completed": 4})
     assert (document["scenario"], document["checks"]) == ("brake_frozen_snow", ["final_speed<=20"])
     assert next(iter(csv.DictReader(lines)))["status"] == "completed"

@@ -83,9 +83,14 @@ def test_a_check_the_run_cannot_have_a_value_for_is_refused_before_it_runs() -> 
     # the metrics taken from 1 s on, on a shorter run
     short = replace(driving, run=replace(driving.run, duration=0.8))
     for name in ("in_band_share", "slip_error_rms", "torque_rate_rms", "rate_limited_share"):
-        with pytest.raises(CheckError, match=f"lasts 0.8 s, which gives no {name} .it is taken "
-                                             "from 1 s on"):
+        with pytest.raises(CheckError, match=f"last row is at 0.8 s, which gives no {name} .it "
+                                             "is taken from 1 s on"):
             parse_checks([f"{name}>=0"], run_names(), short)
+    # a second long, but its rows a seventh of a second apart: the last is at 0.994 s
+    coarse = replace(driving, run=replace(driving.run, duration=1.0,
+                                          control_rate=142.85714285714286))
+    with pytest.raises(CheckError, match="last row is at 0.994 s"):
+        parse_checks(["in_band_share>=0.5"], run_names(), coarse)
     assert parse_checks(["torque_rate_rms<=1e5"], run_names(), driving)[0].bound == 1e5
 
 

@@ -833,7 +833,7 @@ def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
     monkeypatch.setattr(plots, "plot_comparison",
                         lambda runs, path, title, targets: drawn.append((list(runs), title)))
     from stctv_bullet.cli import load
-    from stctv_bullet.runner import run_scenario, write_run
+    from stctv_bullet.runner import prepare_output_dir, run_scenario, write_run
 
     for name, sets in (("lam4", ["controller.lam=4"]),
                        ("lam16", ["controller.lam=16", "sensors.seed=3"]),
@@ -841,7 +841,7 @@ def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
         scenario = "accel_frozen_snow_no_tc" if name == "no_tc" else "accel_frozen_snow"
         # as run writes them, less the figure
         write_run(run_scenario(load(scenario, ["scenario.duration=0.05", *sets]), "analytic"),
-                  tmp_path / name, plot=False)
+                  prepare_output_dir(tmp_path / name), plot=False)
     runs = [str(tmp_path / name) for name in ("lam4", "lam16", "no_tc")]
     out = ["--out", str(tmp_path / "o.png")]
     assert main(["plot", *runs, *out]) == 0
@@ -865,6 +865,31 @@ def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
     (folder / "comparison.json").write_text("{}")
     assert main(["plot", str(folder), *out]) == 0
     assert len(drawn[-1][0]) == 2  # labelled by folder: no scenario.toml in them
+
+
+def test_a_dollar_in_a_name_is_a_dollar_sign_not_mathematics(tmp_path: Path, capsys) -> None:
+    """matplotlib reads "a$^$b" as mathematics and fails when it lays the figure out: the
+    names are drawn as written, so run, terrain and plot write their figures (they stopped
+    on a traceback, after writing the other files)."""
+    scenario = tmp_path / "dollar.toml"
+    scenario.write_text('[scenario]\nname = "a$^$b"\nduration = 0.05\n')
+    assert main(["run", str(scenario), "--engine", "analytic", "--out", str(tmp_path / "r")]) == 0
+    assert main(["terrain", str(scenario), "--out", str(tmp_path / "t")]) == 0
+    assert main(["plot", str(tmp_path / "r"), "--label", "x$^$y", "--title", "$",
+                 "--out", str(tmp_path / "p.png")]) == 0
+    for figure in (tmp_path / "r" / "plot.png", tmp_path / "t" / "terrain.png", tmp_path / "p.png"):
+        assert figure.stat().st_size > 10_000
+    assert main(["plot", str(tmp_path / "r"), "--label", "_hidden",
+                 "--out", str(tmp_path / "q.png")]) == 2
+    assert "cannot begin with '_'" in capsys.readouterr().err
+
+
+def test_terrain_of_a_ground_without_traction_says_so(tmp_path: Path, capsys) -> None:
+    assert main(["terrain", "accel_frozen_snow", "--set", "terrain.c=0", "--set",
+                 "terrain.phi_deg=0", "--out", str(tmp_path)]) == 0
+    assert "at the slip target 0.2: H/W 0.0000, no peak to share" in capsys.readouterr().out
+    _, document = _terrain_output(tmp_path)
+    assert document["grounds"][0]["share_of_peak_at_target"] is None
 
 
 def test_plot_an_unreadable_table_is_one_line(written_runs, tmp_path: Path, monkeypatch,
@@ -1011,8 +1036,12 @@ def test_run_notes_the_model_estimate_where_it_goes_wrong_and_goes_on(
     assert main(["run", "--engine", engine, "--out", str(tmp_path / "run"),
                  "--set", "scenario.duration=0.02", *words]) == 0
     err = capsys.readouterr().err.splitlines()
-    notes = [line for line in err if line.startswith("note:")]
+    # the estimator's caution (a key that changes nothing has its own note)
+    notes = [line for line in err if line.startswith("note:") and "--set" not in line]
     assert len(notes) == (1 if reasons else 0)
+    if "controller.enabled=false" in settings:
+        assert any(line.startswith("note: --set controller.estimator changes nothing")
+                   for line in err)
     if reasons:
         assert "accel_frozen_snow.toml" in notes[0] and '"The estimator near rest"' in notes[0]
         named = [reason for reason in ("realistic sensors", "bullet engine") if reason in notes[0]]

@@ -156,3 +156,23 @@ def test_a_run_at_the_rate_limit_counts_every_row_as_rate_limited() -> None:
     assert summary["rate_limited_share"] == 1.0
     assert summary["torque_rate_rms"] == pytest.approx(rate, rel=1e-9)
     assert summary["slip_error_rms"] == 0.0
+
+
+def test_each_sprocket_its_own_actuator_counts_on_its_own() -> None:
+    """With per_side, the torque column is the sides' mean, in which opposite moves cancel:
+    the torque's metrics take each side's and report the worse."""
+    from stctv_bullet.results import summarize
+
+    t = np.arange(5) * 0.5
+    left = np.array([0.0, 100.0, 200.0, 100.0, 200.0])  # +-100 N m each row
+    right = np.array([0.0, -100.0, -200.0, -100.0, -150.0])
+    columns = {"t": t, "va": np.ones(5), "slip": np.full(5, 0.2), "distance": t,
+               "torque": 0.5 * (left + right), "torque_left": left, "torque_right": right}
+    summary = summarize(columns, 0.2, False, np.ones(5, bool), period=0.5,
+                        torque_step_max=100.0)
+    # rows at 1, 1.5, 2 s: left changes +100, -100, +100; right -100, +100, -50
+    assert summary["rate_limited_share"] == 1.0  # the left side's; the right's is 2/3
+    assert summary["torque_rate_rms"] == pytest.approx(200.0, rel=1e-15)
+    alone = summarize({k: v for k, v in columns.items() if not k.startswith("torque_")}, 0.2,
+                      False, np.ones(5, bool), period=0.5, torque_step_max=100.0)
+    assert alone["rate_limited_share"] < 0.5  # the mean's: 0, +-25 N m

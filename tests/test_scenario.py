@@ -942,35 +942,53 @@ def test_a_second_ground_of_another_slope_is_refused_from_python() -> None:
 def test_the_keys_said_to_change_nothing_change_nothing_the_vehicle_does() -> None:
     """What the note on an unread --set says is true: with ideal sensors each noise key, and
     without traction control each of the law's keys, leaves the speeds, the torque and the
-    distance the same bits (a batch of 0.5 s runs, each lane as its single run); and the
-    keys the note leaves out do change something there."""
+    distance the same bits (a batch of 0.5 s runs, each lane as its single run), while the
+    same key changes them with realistic sensors or with the controller on, on a run where
+    it acts (brake_release_speed on a stop from 3 m/s, grade_known on a 10 % grade, phi0 with a
+    layer thin enough to matter, eta = 0.01 m/s^2); and the
+    two keys the note leaves out (the filter's time with ideal sensors, the actuator's rate
+    without traction control) change them there. per_side is the exception that cannot be
+    shown here: on the analytic plant both tracks are one, on or off."""
     from conftest import shipped
 
     from stctv_bullet.batch import run_batch
     from stctv_bullet.scenario import IDEAL_SENSORS_UNREAD, LAW_KEYS, unread_in_scenario
 
     replace = dataclasses.replace
-
     other = {"seed": 7, "encoder_counts": 512, "encoder_min_window": 0.002,
-             "encoder_min_counts": 3, "encoder_max_window": 0.05, "radar_noise": 0.3,
+             "encoder_min_counts": 3, "encoder_max_window": 0.011, "radar_noise": 0.3,
              "radar_min_speed": 0.5, "accel_noise": 0.3, "accel_bias": 0.2,
              "speed_filter_time": 0.3,
-             "slip_target": 0.1, "eta": 100.0, "lam": 2.0, "phi0": 1.0, "estimator": "model",
+             "slip_target": 0.1, "eta": 0.01, "lam": 2.0, "phi0": 1.0, "estimator": "model",
              "brake_release_speed": 2.0, "per_side": True, "grade_known": False,
              "torque_rate_max": 1000.0}
-    ideal = shipped("accel_frozen_snow", ideal=True)
-    no_tc = shipped("accel_frozen_snow_no_tc")
-    no_tc = replace(no_tc, initial=replace(no_tc.initial, torque=0.0))  # the rate limit bites
-    cases = [(ideal, "sensors", name) for name in (*IDEAL_SENSORS_UNREAD, "speed_filter_time")]
-    cases += [(no_tc, "controller", name) for name in (*LAW_KEYS, "torque_rate_max")]
+
+    def short(scenario: Scenario) -> Scenario:
+        return replace(scenario, run=replace(scenario.run, duration=0.5))
+
+    drive = short(shipped("accel_frozen_snow"))
+    brake = short(shipped("brake_frozen_snow"))
+    brake = replace(brake, initial=replace(brake.initial, va=3.0, vt=3.0))
+    graded = replace(drive, terrain=replace(drive.terrain, grade_deg=5.71))
+    thin = replace(drive, controller=replace(drive.controller, eta=0.01))  # phi0 then acts
+    cases = []  # (scenario, table, key, whether the key should change the run)
+    for name in (*IDEAL_SENSORS_UNREAD, "speed_filter_time"):
+        ideal = replace(drive, sensors=replace(drive.sensors, ideal=True))
+        cases += [(drive, "sensors", name, True), (ideal, "sensors", name, None)]
+    for name in (*LAW_KEYS, "torque_rate_max"):
+        on = {"brake_release_speed": brake, "grade_known": graded, "phi0": thin}.get(name, drive)
+        off = replace(on, controller=replace(on.controller, enabled=False))
+        cases += [(on, "controller", name, name != "per_side"), (off, "controller", name, None)]
     runs = []
-    for base, table, name in cases:
-        base = replace(base, run=replace(base.run, duration=0.5))
-        changed = replace(base, **{table: replace(getattr(base, table), **{name: other[name]})})
-        runs += [base, changed]
+    for base, table, name, _ in cases:
+        runs += [base, replace(base, **{table: replace(getattr(base, table),
+                                                       **{name: other[name]})})]
     result = run_batch(runs, trajectories=["va", "vt", "torque", "distance"])
-    for k, (base, table, name) in enumerate(cases):
+    for k, (base, table, name, changes) in enumerate(cases):
         first, second = result.trajectory(2 * k), result.trajectory(2 * k + 1)
         same = all(np.array_equal(first[c], second[c]) for c in first)
         said = bool(unread_in_scenario(f"{table}.{name}", base))
-        assert same == said, f"{table}.{name}: the same run {same}, said unread {said}"
+        if changes is None:  # the note's case: the same run exactly where it says so
+            assert same == said, f"{table}.{name}: the same run {same}, said unread {said}"
+        else:  # where the key acts
+            assert not said and same != changes, f"{table}.{name} where it acts: same {same}"
