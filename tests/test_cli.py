@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tomllib
@@ -308,7 +309,8 @@ def test_a_results_folder_says_what_was_run_and_runs_it_again(tmp_path: Path, ca
     # the ground is named with what --set changed of its preset, printed and in the summary
     ground = "frozen_snow (kw 0.1)" if engine == "analytic" else "frozen_snow"
     assert [s["ground"] for s in summaries] == [ground, ground]
-    assert f"  ground         {ground}" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert re.search(rf"^  ground +{re.escape(ground)} *$", printed, re.MULTILINE), printed
     # the file says where it came from and how to run it
     header = (first / "scenario.toml").read_text().split("\n[", 1)[0]
     assert "From accel_frozen_snow.toml" in header and f"--engine {engine}" in header
