@@ -7,7 +7,7 @@ all runs integrated at once on the paper's model, beside the closed form's limit
 
 The controller holds the traction peak (``slip_target = "peak"``). The closed form is the
 steepest grade whose weight's share the peak traction outpulls at 1 m/s,
-``H(i_peak, M g cos) - R = M g sin``. A run that rolls backwards ends (status ``diverged``).
+``H(i_peak, M g cos) - R = M g sin``. A run that rolls backwards ends (status ``rolled_back``).
 Blind to the slope, the estimator's filter takes ``g sin(grade)`` for accelerometer offset,
 its H falls short by ``M g sin(grade)`` and the law cuts the torque: the vehicle rolls back
 from 4 deg on; on the steepest grades its tracks spin instead and it crawls or slides back
@@ -44,7 +44,7 @@ def main() -> None:
     for settings, summary in rows:
         if summary["status"] == "completed":
             cell = f"{summary['final_speed']:.2f}"
-        elif "rolled backwards" in summary["reason"]:
+        elif summary["status"] == "rolled_back":
             cell = f"rolls back {summary['duration']:.2f} s"
         else:  # an end this table does not expect: say which
             cell = f"{summary['status']} {summary['duration']:.2f} s"

@@ -24,8 +24,9 @@ percent). ``tests/test_batch.py`` checks the summaries and whole trajectories fo
 on mixed runs.
 
 Runs stop one by one: a braking run ends on the tick its vehicle comes to rest
-(``va <= results.STOP_SPEED``), and one whose state goes non-finite ends "diverged", as alone;
-their state is frozen from then on while the others go on.
+(``va <= results.STOP_SPEED``), one that rolls backwards ends "rolled_back", and one whose
+state goes non-finite ends "diverged", as alone; their state is frozen from then on while the
+others go on.
 """
 
 from __future__ import annotations
@@ -170,7 +171,7 @@ class BatchResult:
 
     @property
     def status(self) -> list[str]:
-        """How each run ended: "completed", "stopped" or "diverged"."""
+        """How each run ended: "completed", "stopped", "rolled_back" or "diverged"."""
         return [s["status"] for s in self.summaries]
 
     def trajectory(self, index: int) -> dict[str, np.ndarray]:
@@ -709,14 +710,17 @@ class _Group:
 
     def _end_rolled_back(self, backwards: np.ndarray, active: np.ndarray, time: float,
                          va: np.ndarray) -> None:
-        """End the runs rolling backwards (after their row), with the single run's message."""
-        self._end_diverged(backwards, active, lambda lane: rolled_back(time, float(va[lane])))
+        """End the runs rolling backwards (after their row), with the single run's status and
+        message."""
+        self._end_diverged(backwards, active, lambda lane: rolled_back(time, float(va[lane])),
+                           status="rolled_back")
 
     def _end_diverged(self, bad: np.ndarray, active: np.ndarray,
-                      error_of: Callable[[int], Exception]) -> None:
-        """Mark the runs ``bad`` diverged with the single run's error, and no longer active."""
+                      error_of: Callable[[int], Exception], status: str = "diverged") -> None:
+        """Mark the runs ``bad`` with ``status`` and the single run's error, and no longer
+        active."""
         for lane in np.flatnonzero(bad):
-            self.status[lane] = "diverged"
+            self.status[lane] = status
             self.reason[lane] = str(error_of(lane))
         active &= ~bad
 

@@ -1,9 +1,9 @@
 """The ``stctv-bullet`` command line.
 
-Exit status: 0 done, 2 bad input (scenario, options, output folder), 3 the simulation diverged,
-4 done but a ``--check`` failed, 130 interrupted by Ctrl-C (SIGINT), 143 stopped by SIGTERM, 1
-standard output closed early (the reader of ``| head`` gone). Every error is one line on
-stderr.
+Exit status: 0 done, 2 bad input (scenario, options, output folder), 3 the simulation diverged
+or the vehicle rolled back, 4 done but a ``--check`` failed, 130 interrupted by Ctrl-C (SIGINT),
+143 stopped by SIGTERM, 1 standard output closed early (the reader of ``| head`` gone). Every
+error is one line on stderr.
 """
 
 from __future__ import annotations
@@ -209,8 +209,9 @@ def _print_summary(result: RunResult) -> None:
 
 
 def _exit_status(result: RunResult) -> int:
-    if result.status == "diverged":
-        print(f"error: {result.scenario.name} [{result.engine}] diverged: {result.reason}; "
+    if result.status in ("diverged", "rolled_back"):
+        ended = "diverged" if result.status == "diverged" else "ended"  # the reason says how
+        print(f"error: {result.scenario.name} [{result.engine}] {ended}: {result.reason}; "
               "trajectory so far kept", file=sys.stderr)
         return EXIT_DIVERGED
     if result.status == "interrupted":
@@ -371,7 +372,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for engine in ENGINES:
         results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
         write_run(results[engine], out / engine, on_written=_say_written)
-        if results[engine].status in ("diverged", "interrupted"):
+        if results[engine].status in ("diverged", "rolled_back", "interrupted"):
             for later in ENGINES[ENGINES.index(engine) + 1:]:  # made writable, never written
                 try:
                     (out / later).rmdir()
@@ -702,13 +703,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     def settings_of(k: int) -> str:  # as the table writes them (TOML's true, exact floats)
         return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())
 
-    unfinished = [k for k, (_, summary) in enumerate(rows) if summary["status"] == "diverged"]
+    unfinished = [k for k, (_, summary) in enumerate(rows)
+                  if summary["status"] in ("diverged", "rolled_back")]
     if unfinished:  # their rows are numbers of runs cut short: say so where it is seen
-        shown = "; ".join(f"run {k + 1} ({settings_of(k)}): {rows[k][1]['reason']}"
-                          for k in unfinished[:3])
+        shown = "; ".join(f"run {k + 1} ({settings_of(k)}), {rows[k][1]['status']}: "
+                          f"{rows[k][1]['reason']}" for k in unfinished[:3])
         more = f"; and {len(unfinished) - 3} more" if len(unfinished) > 3 else ""
-        print(f"note: {len(unfinished)} of {len(rows)} runs did not complete (status "
-              f"diverged): {shown}{more}", file=sys.stderr)
+        print(f"note: {len(unfinished)} of {len(rows)} runs did not complete: {shown}{more}",
+              file=sys.stderr)
     if not checks:
         return 0
     failing = [(k, text) for k, text in enumerate(failed) if text]

@@ -30,7 +30,14 @@ from .sensors import SensorSuite
 from .terrain import slip_ratio
 
 
-def rolled_back(time: float, va: float) -> PlantDivergence:
+class RolledBack(PlantDivergence):
+    """The vehicle rolled backwards: a physical outcome (a grade too steep for the traction, a
+    start without holding torque), not a numerical failure, beyond which the sensors, the
+    estimator and the law, which model forward motion only, cannot go. The run ends with
+    status "rolled_back"."""
+
+
+def rolled_back(time: float, va: float) -> RolledBack:
     """The error a run ends with when the vehicle rolls backwards faster than
     :data:`~stctv_bullet.results.ROLLBACK_SPEED`: beyond what the sensors, the estimator and
     the law model (forward motion only).
@@ -42,7 +49,7 @@ def rolled_back(time: float, va: float) -> PlantDivergence:
     va : float
         The vehicle's speed there (m/s), below ``-ROLLBACK_SPEED``.
     """
-    return PlantDivergence(time, f"the vehicle rolled backwards (va = {va:.4g} m/s, past "
+    return RolledBack(time, f"the vehicle rolled backwards (va = {va:.4g} m/s, past "
                                  f"-{ROLLBACK_SPEED:g} m/s): the sensors and the controller "
                                  "model forward motion only")
 
@@ -70,9 +77,10 @@ class RunResult:
     trajectory: Trajectory
     slip_target: float
     #: "completed" (duration reached), "stopped" (a braking run came to rest),
-    #: "interrupted" (a signal) or "diverged" (the plant failed a health check).
+    #: "rolled_back" (the vehicle rolled backwards, :class:`RolledBack`), "interrupted" (a
+    #: signal) or "diverged" (the plant failed a health check).
     status: str = "completed"
-    #: Why the run ended early, for "interrupted" and "diverged".
+    #: Why the run ended early, for "rolled_back", "interrupted" and "diverged".
     reason: str = ""
     #: Signal number for "interrupted".
     signal_number: int | None = None
@@ -149,8 +157,8 @@ def run_closed_loop(
     Returns
     -------
     RunResult
-        With ``status`` "diverged" or "interrupted" when the run could not finish; the
-        trajectory then holds the rows up to that point.
+        With ``status`` "diverged", "rolled_back" or "interrupted" when the run could not
+        finish; the trajectory then holds the rows up to that point.
 
     Raises
     ------
@@ -227,7 +235,7 @@ def run_closed_loop(
                 break
             state = plant.advance(torque_left, torque_right, steps)
     except PlantDivergence as err:
-        result.status = "diverged"
+        result.status = "rolled_back" if isinstance(err, RolledBack) else "diverged"
         result.reason = str(err)
     except RunInterrupted as err:
         result.status = "interrupted"

@@ -209,8 +209,8 @@ def test_a_sweep_checks_every_run_and_names_those_that_fail(tmp_path: Path, caps
                  "--set", "scenario.duration=2", "--check", "final_speed>=1", "--check",
                  "distance>=0", "--out", str(out)]) == EXIT_CHECK_FAILED
     level, steep = sweep_rows(out)
-    assert level["checks_failed"] == "" and steep["status"] == "diverged"
-    assert steep["checks_failed"] == "final_speed>=1 (diverged); distance>=0 (diverged)"
+    assert level["checks_failed"] == "" and steep["status"] == "rolled_back"
+    assert steep["checks_failed"] == "final_speed>=1 (rolled_back); distance>=0 (rolled_back)"
     capsys.readouterr()
     # without --check the table is as it was: no such column
     assert main(["sweep", "brake_frozen_snow", "--set", "controller.lam=8",

@@ -404,21 +404,34 @@ def test_a_setting_that_changes_nothing_gets_a_note(tmp_path: Path, capsys) -> N
            "off" in err and "--set scenario.duration" not in err
 
 
+def test_a_run_that_rolls_back_ends_rolled_back_not_diverged(tmp_path: Path, capsys) -> None:
+    """Up 25 deg the shipped start rolls back: a physical outcome, not a numerical failure.
+    The run ends with status rolled_back (exit 3, the rows so far kept), and says so."""
+    out = tmp_path / "steep"
+    assert main(["run", "--engine", "analytic", "--set", "terrain.grade_deg=25", "--set",
+                 "sensors.ideal=true", "--set", "scenario.duration=1", "--out", str(out)]) == 3
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("error: accel_frozen_snow [analytic] ended: t = ")
+    assert "the vehicle rolled backwards" in err and err.endswith("trajectory so far kept")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "rolled_back" and summary["rows"] > 1
+
+
 def test_a_plain_sweep_says_which_runs_did_not_complete(tmp_path: Path, capsys) -> None:
     """Up a 20 deg grade the shipped start rolls back (16.2 deg is the steepest its peak
-    climbs): the row is written with status diverged, and a note names it, its settings as
-    the table writes them and its reason; the sweep still exits 0."""
+    climbs): the row is written with status rolled_back, and a note names it, its settings as
+    the table writes them, its status and its reason; the sweep still exits 0."""
     out = tmp_path / "grades.csv"
     assert main(["sweep", "accel_frozen_snow", "--set", "terrain.grade_deg=0,20",
                  "--set", "sensors.ideal=true", "--set", "scenario.duration=0.3",
                  "--out", str(out)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("note: 1 of 2 runs did not complete (status diverged): run 2 "
+    assert err[-1].startswith("note: 1 of 2 runs did not complete: run 2 "
                               "(terrain.grade_deg=20, sensors.ideal=true, "
-                              "scenario.duration=0.3): t = ")
+                              "scenario.duration=0.3), rolled_back: t = ")
     assert "rolled backwards" in err[-1]
     document = json.loads(out.with_suffix(".json").read_text())
-    assert document["status"] == {"completed": 1, "diverged": 1}
+    assert document["status"] == {"completed": 1, "rolled_back": 1}
 
 
 def test_a_sweep_table_named_json_is_refused(tmp_path: Path, capsys) -> None:

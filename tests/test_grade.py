@@ -114,7 +114,7 @@ def test_the_climbing_limit_of_the_peak_slip() -> None:
     above = analytic(on_grade(base, at_rest + 1.0, duration=4.0))
     assert below.status == "completed"
     assert below.summary()["final_speed"] > 1.5
-    assert above.status == "diverged" and "rolled backwards" in above.reason
+    assert above.status == "rolled_back" and "rolled backwards" in above.reason
     assert above.trajectory.column("va")[-1] < -ROLLBACK_SPEED
     for result, grade in ((below, moving - 1.0), (above, at_rest + 1.0)):
         cols = result.trajectory.as_dict()
@@ -164,7 +164,7 @@ def test_an_unknown_slope_stalls_the_climb_and_the_run_ends_rolling_back() -> No
     rolls back; knowing it, the vehicle climbs with the slip on its target."""
     base = shipped("accel_frozen_snow", False)
     blind = analytic(on_grade(base, TEN_PERCENT, known=False))
-    assert blind.status == "diverged"
+    assert blind.status == "rolled_back"
     assert "rolled backwards" in blind.reason and "forward motion only" in blind.reason
     va = blind.trajectory.column("va")
     assert va[-1] < -ROLLBACK_SPEED <= va[-2]  # it ends at the first row past the speed
@@ -204,7 +204,7 @@ def test_a_hill_start_needs_the_torque_that_holds_the_vehicle() -> None:
                                sensors=replace(base.sensors, ideal=ideal))
             outcome[ideal, torque] = analytic(scenario)
     rolled = outcome[True, 0.0]
-    assert rolled.status == "diverged" and "rolled backwards" in rolled.reason
+    assert rolled.status == "rolled_back" and "rolled backwards" in rolled.reason
     assert rolled.trajectory.column("t")[-1] == pytest.approx(0.149, abs=0.005)
     for climbed, dip in ((outcome[True, 1000.0], 0.005), (outcome[False, 0.0], 0.01)):
         # measured 2.7 and 6.0 mm/s back at worst, then 1.78 m/s after 1 s
@@ -306,7 +306,7 @@ def test_a_batch_on_slopes_is_its_single_runs() -> None:
                              terrain_preset="snow_literature"), TEN_PERCENT, duration=0.3),
             on_grade(brake, TEN_PERCENT, known=False, duration=1.1, control_rate=200.0)]
     result = run_batch(runs, trajectories=True)
-    assert result.status[1] == "diverged"
+    assert result.status[1] == "rolled_back"
     for lane, scenario in enumerate(runs):
         alone = analytic(scenario)
         assert result.summaries[lane] == alone.summary(), lane

@@ -712,14 +712,14 @@ def test_random_mutations_never_crash(name, n_mutations, data):
     # what a run writes as its scenario.toml gives the same scenario back
     assert reloaded(scenario) == scenario
     # ...and an accepted scenario runs: a few control periods on the paper's model end as
-    # completed, stopped or (cleanly) diverged, never with another exception.
+    # completed, stopped, rolled back or (cleanly) diverged, never with another exception.
     from stctv_bullet.loop import run_closed_loop
     from stctv_bullet.plants.analytic import AnalyticPlant
 
     short = dataclasses.replace(scenario, run=dataclasses.replace(
         run, duration=min(run.duration, 20 * run.control_period)))
     result = run_closed_loop(short, AnalyticPlant(short), "analytic")
-    assert result.status in ("completed", "stopped", "diverged"), result.status
+    assert result.status in ("completed", "stopped", "rolled_back", "diverged"), result.status
     assert len(result.trajectory) >= 1
     if result.status != "diverged":
         # the loop guards the true speeds; the estimates, commands and forces must follow
