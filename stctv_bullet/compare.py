@@ -31,12 +31,13 @@ COMPARISON_FILES = ("comparison.json", "comparison.png")
 
 #: Metrics compared side by side.
 SIDE_BY_SIDE = ("final_speed", "distance", "stop_time", "stop_distance", "settling_time",
-                "in_band_share", "max_slip", "controlled_max_slip", "final_slip")
+                "in_band_share", "slip_error_rms", "torque_rate_rms", "rate_limited_share",
+                "max_slip", "controlled_max_slip", "final_slip")
 #: Metrics whose difference the terminal table gives in their own unit rather than in per cent:
 #: a settling time of 0.33 against 0.83 s reads as +0.51 s, not +155 %; slips are already
 #: ratios, and a final slip near zero would make its per cent meaningless.
-ABSOLUTE_DIFFERENCE = ("settling_time", "in_band_share", "max_slip", "controlled_max_slip",
-                       "final_slip")
+ABSOLUTE_DIFFERENCE = ("settling_time", "in_band_share", "slip_error_rms", "rate_limited_share",
+                       "max_slip", "controlled_max_slip", "final_slip")
 
 
 def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
@@ -252,7 +253,8 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
 #: Labels of the side-by-side metrics in :func:`comparison_lines` (units: ``METRIC_UNITS``).
 _METRIC_LABELS = {"final_speed": "final speed", "distance": "distance", "stop_time": "stop time",
                   "stop_distance": "stop distance", "settling_time": "settling time",
-                  "in_band_share": "in band, 1 s on",
+                  "in_band_share": "in band, 1 s on", "slip_error_rms": "slip error rms",
+                  "torque_rate_rms": "torque rate rms", "rate_limited_share": "rate-limited",
                   "max_slip": "max slip", "controlled_max_slip": "max slip, TC",
                   "final_slip": "final slip"}
 
@@ -277,7 +279,7 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
         if change is not None:
             lines.append(f"  onto {change['name']} from {change['distance']:g} m (the "
                          "quasi-static load-transfer estimate, of one ground, is not given)")
-        lines.append(f"  {'metric':<20} {reference:>10} {other:>10} {'difference':>10}")
+        lines.append(f"  {'metric':<24} {reference:>10} {other:>10} {'difference':>10}")
         estimate = m.get("load_transfer_estimate") or {}
         for key, values in m["metrics"].items():
             label, unit = _METRIC_LABELS[key], METRIC_UNITS[key]
@@ -288,7 +290,7 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
                     f"{difference:+.4f}" if unit == "-" else f"{difference:+.3g} {unit}")
             else:
                 shown = "" if rel is None else f"{100 * rel:+.2f} %"
-            row = (f"  {label + ' (' + unit + ')':<20} {_cell(values[reference]):>10} "
+            row = (f"  {label + ' (' + unit + ')':<24} {_cell(values[reference]):>10} "
                    f"{_cell(values[other]):>10} {shown:>10}")
             if key == estimate.get("metric") and estimate.get("expected_relative_diff") is not None:
                 row += (f"   load transfer expects {100 * estimate['expected_relative_diff']:+.2f} %"

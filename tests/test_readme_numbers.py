@@ -210,6 +210,15 @@ def test_the_lam_sweep_ranked_by_the_control_effort() -> None:
     says(f"With ideal sensors the same run's torque rate is {ideal['torque_rate_rms']:.1f} N m/s.")
 
 
+def test_the_control_effort_on_both_engines() -> None:
+    bullet = bullet_run("accel_frozen_snow", False).summary()
+    analytic = analytic_run("accel_frozen_snow", False).summary()
+    says(f"the multibody's slip error is {bullet['slip_error_rms']:.4f} against "
+         f"{analytic['slip_error_rms']:.4f}, its torque at the rate limit on "
+         f"{100 * bullet['rate_limited_share']:.1f} % of the rows against "
+         f"{100 * analytic['rate_limited_share']:.1f} %")
+
+
 def test_the_substeps_at_rest() -> None:
     from stctv_bullet.params import TERRAIN_PRESETS, VEHICLE_PRESETS
     from stctv_bullet.plants.analytic import substeps_at_rest
