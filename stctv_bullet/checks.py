@@ -46,6 +46,8 @@ SERIES_DIFFERENCES: dict[str, str] = {
 
 #: The suffix of a comparison's relative differences (fractions: 0.03 is 3 %).
 RELATIVE = ".relative_diff"
+#: The metrics that are shares of rows, from 0 to 1.
+SHARES = ("in_band_share", "rate_limited_share")
 
 #: The metrics only a braking run has, and those only the rows under traction control give.
 BRAKING_ONLY = ("stop_time", "stop_distance")
@@ -86,6 +88,11 @@ class Check:
         if value is None or not math.isfinite(value):
             return False
         return OPERATORS[self.op](self.compared(value), self.bound)
+
+    @property
+    def bound_text(self) -> str:
+        """The bound as given (``3%``, ``0.03``)."""
+        return self.text[len(self.quantity) + len(self.op):]
 
     @property
     def quantity(self) -> str:
@@ -163,6 +170,11 @@ def parse_check(text: str, units: Mapping[str, str]) -> Check:
                                                                   else ""))
     if percent:
         bound /= 100.0
+    elif name.partition(".")[0] in SHARES and not name.endswith(RELATIVE) and abs(bound) > 1.0:
+        # a share lies in [0, 1]: 95 for 95 % would never pass (or always)
+        raise CheckError(f"--check {text!r}: {name} is a share from 0 to 1, so {bound_text} "
+                         f"would be {100 * bound:g} %; write {format_number(bound / 100)} or "
+                         f"{bound_text}%")
     elif name.endswith(RELATIVE) and abs(bound) > 1.0:
         # compare prints relative differences in per cent: a bound copied from its table
         # would be a hundred times too wide and never fail
@@ -314,7 +326,7 @@ def check_lines(results: Sequence[CheckResult]) -> list[str]:
         return []
     passed = sum(result.passed for result in results)
     lines = [f"checks: {passed} of {len(results)} passed"]
-    texts = [f"{r.check.quantity} {r.check.op} {r.check.bound:g}" for r in results]
+    texts = [f"{r.check.quantity} {r.check.op} {r.check.bound_text}" for r in results]
     got = [r.shown() if r.value is None or r.unit == "-" else f"{r.shown()} {r.unit}"
            for r in results]
     # A relative difference also in per cent, as compare's table prints it.

@@ -34,6 +34,9 @@ EXIT_BROKEN_PIPE = 1
 #: A file could not be written after the work was done (a folder removed, a full disk).
 EXIT_CANNOT_WRITE = 1
 
+#: The printed summary's label column (characters): its longest label, "torque rate rms".
+SUMMARY_LABEL_WIDTH = 16
+
 #: The files of ``terrain``.
 TERRAIN_FILES = ("terrain.csv", "terrain.json", "terrain.png")
 
@@ -205,7 +208,7 @@ def _print_summary(result: RunResult) -> None:
             value = f"{value:.4g}"
         elif value is None:
             value = "-"
-        print(f"  {label:<14} {value:>12} {unit}")
+        print(f"  {label:<{SUMMARY_LABEL_WIDTH}} {value:>12} {unit}")
 
 
 def _exit_status(result: RunResult) -> int:
@@ -405,9 +408,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
         raise CliError(f"--label given {len(args.label)} times for {len(given_runs)} runs; "
                        "give one a run, in the runs' order, or none")
     for label in args.label:
-        if label.startswith("_"):  # matplotlib leaves such a label out of the legend
-            raise CliError(f"--label {label!r}: a label cannot begin with '_', which the "
-                           "figure's legend leaves out; begin it otherwise")
+        if not label.strip() or label.startswith("_"):  # the legend leaves these out
+            raise CliError(f"--label {label!r}: a label must have a word and not begin with "
+                           "'_', which the figure's legend leaves out")
     tables = []
     seen: dict[Path, str] = {}  # the file read, to what named it first
     for given in given_runs:
@@ -469,6 +472,10 @@ def _expand_comparisons(runs: Sequence[str], labelled: bool) -> list[str]:
     return expanded
 
 
+#: The settings a plot label names at most (the legend must fit its panel).
+LABEL_SETTINGS = 3
+
+
 def _setting_differences(runs: Sequence[Any], labels: Sequence[str]) -> list[str]:
     """For each run whose label another run shares, the settings of its ``scenario.toml``
     in which the runs of that label differ (``controller.lam=4``, TOML's spelling); "" for
@@ -485,8 +492,14 @@ def _setting_differences(runs: Sequence[Any], labels: Sequence[str]) -> list[str
                 and len({repr(s.get(key)) for s in settings}) > 1]
         keys += [key for s in settings[1:] for key in s if key not in settings[0]
                  and key not in keys]  # a table only some have ([terrain_change])
+        # A table whose preset differs: its other values follow from the preset.
+        presets = {key.partition(".")[0] for key in keys if key.endswith(".preset")}
+        keys = [key for key in keys
+                if key.endswith(".preset") or key.partition(".")[0] not in presets]
+        more = f", +{len(keys) - LABEL_SETTINGS} more" if len(keys) > LABEL_SETTINGS else ""
         for k, values in zip(group, settings):
-            shown[k] = ", ".join(f"{key}={cell_text(values.get(key))}" for key in keys)
+            shown[k] = ", ".join(f"{key}={cell_text(values.get(key))}"
+                                 for key in keys[:LABEL_SETTINGS]) + more
     return shown
 
 

@@ -105,6 +105,25 @@ def _shade_crossing(axes: Sequence[Axes], span: tuple[float, float] | None,
         ax.axvspan(*span, color="0.6", alpha=0.2, lw=0, label=label if k == 0 else None)
 
 
+def _narrow_to_controlled(ax: Axes, runs: Mapping[str, Mapping[str, np.ndarray]],
+                          marks: Sequence[float]) -> None:
+    """The overlay's slip axis narrowed as the run figure's (:func:`slip_axis_limits`), over
+    the runs that say which rows their controller set (``tc_active``), where every one of
+    them would be squeezed; the legend then gives the slip's whole span."""
+    spans = []
+    for cols in runs.values():
+        active = cols.get("tc_active")
+        if active is None:
+            return
+        spans.append(slip_axis_limits(cols["slip"], active > 0.5, marks))
+    if not spans or any(span is None for span in spans):
+        return
+    ax.set_ylim(min(lo for lo, _ in spans), max(hi for _, hi in spans))
+    slips = np.concatenate([cols["slip"] for cols in runs.values()])
+    ax.plot([], [], " ", label=f"the axis narrowed; the slip spans {float(np.min(slips)):.3g} "
+                               f"to {float(np.max(slips)):.3g}")
+
+
 def run_figure(
     columns: Mapping[str, np.ndarray],
     title: str,
@@ -234,7 +253,7 @@ def _mark_drivers_rows(ax: Axes, t: np.ndarray, slip: np.ndarray, controlled: np
     edges = np.flatnonzero(np.diff(np.concatenate(([0], (~controlled).astype(int), [0]))))
     step = float(t[1] - t[0]) if len(t) > 1 else 0.0
     for k, (start, end) in enumerate(zip(edges[::2], edges[1::2])):
-        ax.axvspan(t[start], t[end - 1] + step, color="0.85", lw=0,
+        ax.axvspan(t[start], t[end - 1] + step, color="C1", alpha=0.12, lw=0,
                    label="the driver's demand (TC not acting)" if k == 0 else None)
     limits = slip_axis_limits(slip, controlled, marks)
     if limits is not None:
@@ -249,9 +268,13 @@ def _mark_drivers_rows(ax: Axes, t: np.ndarray, slip: np.ndarray, controlled: np
 TITLE_WIDTH = 80
 
 
-def _wrapped(title: str) -> str:
-    """A title broken into lines that fit the figure."""
-    return textwrap.fill(title, TITLE_WIDTH, break_long_words=False, break_on_hyphens=False)
+#: The same for the 7-inch traction curve.
+TERRAIN_TITLE_WIDTH = 70
+
+
+def _wrapped(title: str, width: int = TITLE_WIDTH) -> str:
+    """A title broken into lines that fit the figure (``width`` characters)."""
+    return textwrap.fill(title, width, break_long_words=False, break_on_hyphens=False)
 
 
 def plot_run(columns: Mapping[str, np.ndarray], path: str | Path, title: str,
@@ -286,17 +309,17 @@ def plot_terrain(curves: Sequence[TerrainCurve], path: str | Path, title: str) -
         ax.plot(curve.slip, curve.traction_ratio, color=color,
                 label=curve.label if several else None)
         ax.plot([peak, -peak], [peak_ratio, -peak_ratio], "o", color=color if several else "C3",
-                label=f"peak: i = {peak:.3f}, H/W = {peak_ratio:.3f}")
+                label=f"peak: i = {peak:.4g}, H/W = {peak_ratio:.3f}")
         target = curve.slip_target
         if target is not None and target not in targets_drawn:  # a scenario's two grounds
             targets_drawn.add(target)
             ax.axvline(target, color=color, ls="--", lw=1.0,
-                       label=f"slip target {target:g}")
+                       label=f"slip target {target:.4g}")
     ax.axhline(0.0, color="0.5", lw=0.5)
     ax.axvline(0.0, color="0.5", lw=0.5)
     ax.set_xlabel("slip ratio i (-)")
     ax.set_ylabel("traction / weight H/W (-)")
-    ax.set_title(_wrapped(title))
+    ax.set_title(_wrapped(title, TERRAIN_TITLE_WIDTH))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small" if several else None)
     _lay_out(fig)
@@ -359,7 +382,8 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
         ax_force.set_ylabel("traction H, both tracks (kN)")
     targets = [slip_target] if isinstance(slip_target, (int, float)) else slip_target
     for target in dict.fromkeys(t for t in targets if t is not None):
-        ax_slip.axhline(target, color="0.3", ls=":", label=f"i_d = {target:g}")
+        ax_slip.axhline(target, color="0.3", ls=":", label=f"i_d = {target:.4g}")
+    _narrow_to_controlled(ax_slip, runs, [t for t in targets if t is not None])
     ax_slip.set_ylabel("slip ratio (-)")
     ax_slip.set_title(_wrapped(title))
     ax_speed.set_ylabel("speed (m/s)")

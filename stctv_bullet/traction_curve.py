@@ -28,8 +28,9 @@ from .params import (
 )
 from .terrain import normal_load, peak_slip, steepest_grade, tractive_force
 
-#: Slips the curves are tabled at (-): -1 to 1 in steps of 0.005.
-CURVE_SLIPS = np.linspace(-1.0, 1.0, 401)
+#: Slips the curves are tabled at (-): -1 to 1 in steps of 0.005, each the float nearest its
+#: decimal (k / 200, not linspace's -1 + k h, which gives 0.19999999999999996 for 0.2).
+CURVE_SLIPS = np.arange(-200, 201) / 200.0
 
 #: Units of the numbers of ``terrain.json``.
 CURVE_UNITS = {

@@ -273,3 +273,11 @@ def test_a_bound_in_per_cent_and_the_relative_differences_trap() -> None:
     assert parse_check("in_band_share>=95%", run_names()).bound == 0.95
     lines = check_lines([CheckResult(by_percent, -0.0368, "-")])
     assert "0.0368 (+3.68 %)" in lines[1] and lines[1].endswith("FAILED")
+    # the bound as given, not as a fraction beside a per cent (300% printed as 3 read as 3 %)
+    wide = parse_check("abs(final_speed.relative_diff)<=300%", names)
+    assert check_lines([CheckResult(wide, 0.0291, "-")])[1].split() == [
+        "abs(final_speed.relative_diff)", "<=", "300%", "0.0291", "(+2.91", "%)", "passed"]
+    # a share lies in [0, 1]: 95 would never pass
+    for text in ("in_band_share>=95", "rate_limited_share.bullet<=50"):
+        with pytest.raises(CheckError, match=r"is a share from 0 to 1, so \d+ would be"):
+            parse_check(text, {**run_names(), **names})

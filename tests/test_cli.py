@@ -852,7 +852,7 @@ def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
 
     for name, sets in (("lam4", ["controller.lam=4"]),
                        ("lam16", ["controller.lam=16", "sensors.seed=3"]),
-                       ("no_tc", [])):
+                       ("no_tc", []), ("lit", ['terrain.preset="snow_literature"'])):
         scenario = "accel_frozen_snow_no_tc" if name == "no_tc" else "accel_frozen_snow"
         # as run writes them, less the figure
         write_run(run_scenario(load(scenario, ["scenario.duration=0.05", *sets]), "analytic"),
@@ -865,6 +865,11 @@ def test_plot_labels_runs_of_one_scenario_by_the_settings_they_differ_in(
         "accel_frozen_snow [analytic]: controller.lam=4.0, sensors.seed=1",
         "accel_frozen_snow [analytic]: controller.lam=16.0, sensors.seed=3",
         "accel_frozen_snow_no_tc [analytic]"]
+    # another preset: its values follow from its name, which alone is shown
+    assert main(["plot", str(tmp_path / "lam4"), str(tmp_path / "lit"), *out]) == 0
+    base = "accel_frozen_snow [analytic]: terrain.preset="
+    assert drawn[-1][0] == [f"{base}frozen_snow, controller.lam=4.0",
+                            f"{base}snow_literature, controller.lam=8.0"]
     assert title == "accel_frozen_snow [analytic] vs accel_frozen_snow_no_tc [analytic]"
     assert main(["plot", *runs, *out, "--label", "slow", "--label", "fast",
                  "--label", "open"]) == 0
@@ -896,7 +901,10 @@ def test_a_dollar_in_a_name_is_a_dollar_sign_not_mathematics(tmp_path: Path, cap
         assert figure.stat().st_size > 10_000
     assert main(["plot", str(tmp_path / "r"), "--label", "_hidden",
                  "--out", str(tmp_path / "q.png")]) == 2
-    assert "cannot begin with '_'" in capsys.readouterr().err
+    assert "not begin with '_'" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path / "r"), "--label", " ",
+                 "--out", str(tmp_path / "q.png")]) == 2
+    assert "a label must have a word" in capsys.readouterr().err
 
 
 def test_terrain_of_a_ground_without_traction_says_so(tmp_path: Path, capsys) -> None:

@@ -130,3 +130,20 @@ def test_the_slip_axis_narrows_to_the_controlled_rows_where_a_lock_would_squeeze
     labels = ax_slip.get_legend_handles_labels()[1]
     assert "the driver's demand (TC not acting)" in labels
     assert "target i_d = -0.2" in labels and "traction peak -0.2002" in labels
+
+
+def test_the_overlay_narrows_its_slip_axis_as_the_run_figure_does() -> None:
+    from stctv_bullet.plots import comparison_figure
+
+    t = np.arange(100) * 0.01
+    controlled = t < 0.9
+    runs = {}
+    for name, depth in (("a", -0.018), ("b", -0.02)):
+        slip = np.where(controlled, depth * (1.0 - np.exp(-20.0 * t)), -1.0)
+        runs[name] = {"t": t, "slip": slip, "va": 3.0 - t, "vt": 3.0 - t, "torque": -t,
+                      "tc_active": controlled * 1.0}
+    lo, hi = comparison_figure(runs, "x", [-0.01756, -0.01756]).axes[0].get_ylim()
+    assert -0.05 < lo < -0.02 and 0.0 < hi < 0.02
+    without = {name: {k: v for k, v in cols.items() if k != "tc_active"}
+               for name, cols in runs.items()}  # runs that do not say: the whole range
+    assert comparison_figure(without, "x", [-0.01756]).axes[0].get_ylim()[0] < -0.9

@@ -206,6 +206,8 @@ def test_the_lam_sweep_ranked_by_the_control_effort() -> None:
     errors = {lam: m["slip_error_rms"] for lam, m in zip(lams, result.summaries)}
     assert min(errors, key=errors.get) == 8
     says(f"({errors[4]:.7f} at 4/s, {errors[8]:.7f} at the paper's 8/s)")
+    rates = [m["torque_rate_rms"] / base.controller.torque_rate_max for m in result.summaries]
+    says(f"torque's rms rate is {100 * min(rates):.0f}-{100 * max(rates):.0f} % of the rate limit")
     ideal = analytic_run("accel_frozen_snow", True).summary()
     says(f"With ideal sensors the same run's torque rate is {ideal['torque_rate_rms']:.1f} N m/s.")
 

@@ -11,6 +11,7 @@ the front reaches it.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -420,8 +421,8 @@ def test_the_outputs_name_the_change(tmp_path, capsys) -> None:
     assert summary["terrain_change"] == {"distance": 1.5, "preset": "snow_literature",
                                          "changed": {"kw": 0.022}, "name": "snow_literature",
                                          "front_reached_s": reached, "rear_passed_s": passed}
-    assert "  new ground     snow_literature " in printed.splitlines()
-    assert f"  {'new ground at':<14} {1.5:>12.4g} m" in printed.splitlines()
+    assert re.search(r"^  new ground +snow_literature $", printed, re.MULTILINE)
+    assert re.search(r"^  new ground at +1.5 m$", printed, re.MULTILINE)
     assert read_run(out).label == "accel_frozen_snow [analytic], onto snow_literature from 1.5 m"
     # never reached: no times
     short = tmp_path / "short"
