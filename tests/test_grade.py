@@ -419,7 +419,7 @@ def test_the_outputs_name_the_slope(tmp_path, capsys) -> None:
     shows it beside them, and the figures' titles name it; level ground keeps its titles."""
     import json
 
-    from stctv_bullet.cli import main
+    from stctv_bullet.cli import SUMMARY_LABEL_WIDTH, main
 
     for grade, row in ((TEN_PERCENT, True), (0.0, False)):
         out = tmp_path / f"run_{grade:g}"
@@ -428,7 +428,8 @@ def test_the_outputs_name_the_slope(tmp_path, capsys) -> None:
         printed = capsys.readouterr().out
         assert json.loads((out / "summary.json").read_text())["grade_deg"] == grade
         grade_rows = [line for line in printed.splitlines() if line.split()[:1] == ["grade"]]
-        assert grade_rows == ([f"  {'grade':<14} {grade:>12.4g} deg"] if row else [])
+        assert grade_rows == ([f"  {'grade':<{SUMMARY_LABEL_WIDTH}} {grade:>12.4g} deg"]
+                              if row else [])
     scenario = shipped("accel_frozen_snow")
     assert scenario.label == "accel_frozen_snow"
     assert on_grade(scenario, 5.71).label == "accel_frozen_snow, 5.71 deg uphill"
