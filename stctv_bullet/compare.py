@@ -242,7 +242,7 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
     from .plots import plot_comparison  # matplotlib: imported by the commands that draw
 
     plot_comparison({e: r.trajectory.as_dict() for e, r in results.items()}, png_path,
-                    f"{scenario.label}: {' vs '.join(engines)}", reference.slip_target,
+                    f"{scenario.title}: {' vs '.join(engines)}", reference.slip_target,
                     crossing_distances(scenario),
                     "" if scenario.terrain_change is None
                     else scenario.terrain_change.name(scenario.terrain))

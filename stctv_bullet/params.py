@@ -484,9 +484,18 @@ class Scenario:
 
     @property
     def label(self) -> str:
-        """The name for figure titles: with the slope and the change of ground, where there
+        """The name for figure legends: with the slope and the change of ground, where there
         are."""
-        label = self.name
+        return self._label(self.name)
+
+    @property
+    def title(self) -> str:
+        """The name for figure titles: the label with the ground it starts on
+        (``accel_frozen_snow on frozen_snow (kw 0.1), 5.71 deg uphill``)."""
+        return self._label(f"{self.name} on {ground_name(self.terrain, self.terrain_preset)}")
+
+    def _label(self, label: str) -> str:
+        """``label`` with the slope and the change of ground, where there are."""
         grade = self.terrain.grade_deg
         if grade != 0.0:
             label += f", {abs(grade):g} deg {'uphill' if grade > 0.0 else 'downhill'}"

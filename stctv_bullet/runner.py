@@ -328,7 +328,7 @@ def write_run(result: RunResult, out_dir: str | Path, plot: bool = True,
             crossing = crossing_distances(scenario)
             new_peak = sign * peak_slip(scenario.vehicle, change.terrain)
         plot_run(result.trajectory.as_dict(), plot_path,
-                 f"{scenario.label} [{result.engine}]: slip ratio vs time",
+                 f"{scenario.title} [{result.engine}]: slip ratio vs time",
                  result.slip_target, sign * peak, crossing, new_peak,
                  change.name(scenario.terrain) if change is not None else "",
                  ground_name(scenario.terrain, scenario.terrain_preset)

@@ -434,6 +434,10 @@ def test_the_outputs_name_the_slope(tmp_path, capsys) -> None:
     assert scenario.label == "accel_frozen_snow"
     assert on_grade(scenario, 5.71).label == "accel_frozen_snow, 5.71 deg uphill"
     assert on_grade(scenario, -3.0).label == "accel_frozen_snow, 3 deg downhill"
+    # figure titles name the ground too, with what was changed of its preset
+    assert on_grade(scenario, 5.71).title == "accel_frozen_snow on frozen_snow, 5.71 deg uphill"
+    softer = replace(scenario, terrain=replace(scenario.terrain, kw=0.1))
+    assert softer.title == "accel_frozen_snow on frozen_snow (kw 0.1)"
 
 
 @pytest.mark.bullet
