@@ -559,6 +559,12 @@ def cmd_terrain(args: argparse.Namespace) -> int:
         # What the peak means on a slope: the steepest grade it climbs (terrain.steepest_grade).
         print(f"  steepest grade at the peak slip: {entry['steepest_grade_deg']:.1f} deg "
               f"at 1 m/s, {entry['steepest_grade_at_rest_deg']:.1f} deg with no resistance")
+        grade = entry["terrain"]["grade_deg"]
+        if grade > 0.0:  # a scenario's own slope, against what the peak climbs
+            steeper = grade > entry["steepest_grade_deg"]
+            print(f"  the ground's own grade, {grade:g} deg, is "
+                  + ("steeper than the peak climbs at 1 m/s" if steeper
+                     else "within what the peak climbs at 1 m/s"))
         if entry["slip_target"] is not None:
             share = entry["share_of_peak_at_target"]  # None on a ground with no traction
             print(f"  at the slip target {entry['slip_target']:g}: H/W "

@@ -149,6 +149,10 @@ def test_terrain_curves_of_a_scenario_with_a_change_and_its_target(tmp_path: Pat
     assert first["share_of_peak_at_target"] == pytest.approx(1.0, abs=1e-5)
     assert second["share_of_peak_at_target"] < 0.85
     assert "at the slip target 0.2: H/W" in out and "% of the peak" in out
+    assert "the ground's own grade, 10 deg, is within what the peak climbs at 1 m/s" in out
+    assert main(["terrain", "accel_frozen_snow", "--set", "terrain.grade_deg=20",
+                 "--out", str(tmp_path / "steep")]) == 0
+    assert "own grade, 20 deg, is steeper than the peak climbs" in capsys.readouterr().out
 
 
 def test_terrain_of_a_braking_scenario_takes_its_negative_target(tmp_path: Path) -> None:
