@@ -37,6 +37,11 @@ EXIT_CANNOT_WRITE = 1
 #: The printed summary's label column (characters): its longest label, "torque rate rms".
 SUMMARY_LABEL_WIDTH = 16
 
+#: What a traction curve of ``terrain`` follows: these tables, and the keys that set the slip
+#: target it draws (its value, whether there is one, and its sign).
+CURVE_TABLES = ("terrain", "terrain_change", "vehicle")
+CURVE_KEYS = ("controller.slip_target", "controller.enabled", "driver.torque")
+
 #: The files of ``terrain``.
 TERRAIN_FILES = ("terrain.csv", "terrain.json", "terrain.png")
 
@@ -527,6 +532,12 @@ def cmd_terrain(args: argparse.Namespace) -> int:
         raise CliError("--set changes a scenario, and none is given: name one among the "
                        f"grounds (e.g. stctv-bullet terrain {names[0]} {DEFAULT_SCENARIO} "
                        f"--set {args.set[0]})")
+    for text in args.set:  # a curve is the ground's, the vehicle's and the target's alone
+        key = _split_assignment(text, "")[0]
+        if key.partition(".")[0] not in CURVE_TABLES and key not in CURVE_KEYS:
+            print(f"note: --set {key} changes no traction curve (they follow [terrain], "
+                  "[terrain_change], [vehicle] and the slip target); it is left unused",
+                  file=sys.stderr)
     grounds = []
     for name in names:
         grounds += (scenario_grounds(scenarios[name]) if name in scenarios

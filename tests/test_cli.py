@@ -153,6 +153,11 @@ def test_terrain_curves_of_a_scenario_with_a_change_and_its_target(tmp_path: Pat
     assert main(["terrain", "accel_frozen_snow", "--set", "terrain.grade_deg=20",
                  "--out", str(tmp_path / "steep")]) == 0
     assert "own grade, 20 deg, is steeper than the peak climbs" in capsys.readouterr().out
+    assert main(["terrain", "accel_frozen_snow", "--set", "controller.lam=4", "--set",
+                 "controller.slip_target=0.1", "--out", str(tmp_path / "lam")]) == 0
+    err = capsys.readouterr().err
+    assert "note: --set controller.lam changes no traction curve" in err
+    assert "slip_target" not in err
 
 
 def test_terrain_of_a_braking_scenario_takes_its_negative_target(tmp_path: Path) -> None:
