@@ -539,3 +539,7 @@ def test_the_sweep_check_example() -> None:
                       for settings, summary in rows)
     assert share >= 0.95
     says(f"passes on all eight seeds, the lowest share {share:.4f} (seed {seed}).")
+    limited, seed = max((summary["rate_limited_share"], settings["sensors.seed"])
+                        for settings, summary in rows)
+    assert limited <= 0.6
+    says(f"passes on all eight (the highest rate-limited share {limited:.3f}, seed {seed})")
