@@ -39,6 +39,7 @@ import math
 import multiprocessing
 import os
 import signal
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -1227,9 +1228,7 @@ def sweep_document(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]]
         keys = list(rows[0][0]) if rows else []
         grid = {key: list(dict.fromkeys(settings.get(key) for settings, _ in rows))
                 for key in keys}
-    statuses: dict[str, int] = {}
-    for _, summary in rows:
-        statuses[summary["status"]] = statuses.get(summary["status"], 0) + 1
+    statuses = Counter(summary["status"] for _, summary in rows)
     return {"table": "stctv-bullet sweep", "version": __version__, "engine": engine,
             "scenario": scenario, "source": source, "runs": len(rows),
             # a list: the file's keys are sorted, the grid's order is the table's

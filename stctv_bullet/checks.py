@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .params import Scenario
-from .results import IN_BAND_START, METRIC_UNITS, format_number
+from .results import FINISHED_STATUSES, IN_BAND_START, METRIC_UNITS, format_number
 
 #: The comparison operators a check may use, and what each means.
 OPERATORS: dict[str, Callable[[float, float], bool]] = {
@@ -168,19 +168,21 @@ def parse_check(text: str, units: Mapping[str, str]) -> Check:
         raise CheckError(f"--check {text!r}: the bound {bound_text!r} is no finite number; "
                          f"allowed: a number in {units[name]}" + (", or in %" if units[name] == "-"
                                                                   else ""))
+    # A fraction's bound above 1 is a per cent written without its sign: compare prints
+    # relative differences in per cent, and a share lies in [0, 1], so the check would never
+    # fail (or never pass).
+    if name.endswith(RELATIVE):
+        fraction = "a fraction (0.03 is 3 %)"
+    elif name.partition(".")[0] in SHARES:
+        fraction = "a share from 0 to 1"
+    else:
+        fraction = ""
     if percent:
         bound /= 100.0
-    elif name.partition(".")[0] in SHARES and not name.endswith(RELATIVE) and abs(bound) > 1.0:
-        # a share lies in [0, 1]: 95 for 95 % would never pass (or always)
-        raise CheckError(f"--check {text!r}: {name} is a share from 0 to 1, so {bound_text} "
-                         f"would be {100 * bound:g} %; write {format_number(bound / 100)} or "
+    elif fraction and abs(bound) > 1.0:
+        raise CheckError(f"--check {text!r}: {name} is {fraction}, so {bound_text} would be "
+                         f"{100 * bound:g} %; write {format_number(bound / 100)} or "
                          f"{bound_text}%")
-    elif name.endswith(RELATIVE) and abs(bound) > 1.0:
-        # compare prints relative differences in per cent: a bound copied from its table
-        # would be a hundred times too wide and never fail
-        raise CheckError(f"--check {text!r}: {name} is a fraction (0.03 is 3 %), so "
-                         f"{bound_text} would be {100 * bound:g} %; write "
-                         f"{format_number(bound / 100)} or {bound_text}%")
     quantity = f"abs({name})" if magnitude else name
     return Check(text=f"{quantity}{op}{bound_text}", name=name, magnitude=magnitude is not None,
                  op=op, bound=bound)
@@ -303,7 +305,7 @@ def failed_checks(summary: Mapping[str, Any], checks: Sequence[Check]) -> str:
     checks : sequence of Check
     """
     status = summary.get("status")
-    if status not in ("completed", "stopped"):
+    if status not in FINISHED_STATUSES:
         return "; ".join(f"{check.text} ({status})" for check in checks)
     outcome = evaluate(checks, run_values(summary), run_names())
     return "; ".join(f"{r.check.text} ({r.shown()})" for r in outcome if not r.passed)

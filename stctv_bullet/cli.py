@@ -21,7 +21,14 @@ from .batch import WorkerProcessDied
 from .checks import Check
 from .loop import RunInterrupted, RunResult
 from .params import TERRAIN_PRESETS, VEHICLE_PRESETS, Scenario, ground_name
-from .results import atomic_write_text, format_number, json_text, settling_band
+from .results import (
+    CUT_SHORT_STATUSES,
+    FINISHED_STATUSES,
+    atomic_write_text,
+    format_number,
+    json_text,
+    settling_band,
+)
 
 DEFAULT_SCENARIO = "accel_frozen_snow"
 EXIT_BAD_INPUT = 2
@@ -154,11 +161,11 @@ def _blame_set(err: Exception, texts: Sequence[str]) -> str:
     # The key's own --set first; else one of a key the problem also depends on.
     for key in (getattr(err, "key", None), *getattr(err, "related", ())):
         for text in texts:
-            if _split_assignment(text, "")[0] == key:
+            given, value = _split_assignment(text, "")
+            if given == key:
                 # several values, as sweep takes them, are one string to run and compare
                 several = ("; several values are a sweep: stctv-bullet sweep ... --set "
-                           f"{text}" if "," in _split_assignment(text, "")[1]
-                           and "the string" in str(err) else "")
+                           f"{text}" if "," in value and "the string" in str(err) else "")
                 return f"{err} (from --set {text!r}){several}"  # !r: one line, whatever it holds
     return str(err)
 
@@ -217,7 +224,7 @@ def _print_summary(result: RunResult) -> None:
 
 
 def _exit_status(result: RunResult) -> int:
-    if result.status in ("diverged", "rolled_back"):
+    if result.status in CUT_SHORT_STATUSES:
         ended = "diverged" if result.status == "diverged" else "ended"  # the reason says how
         print(f"error: {result.scenario.name} [{result.engine}] {ended}: {result.reason}; "
               "trajectory so far kept", file=sys.stderr)
@@ -380,7 +387,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for engine in ENGINES:
         results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
         write_run(results[engine], out / engine, on_written=_say_written)
-        if results[engine].status in ("diverged", "rolled_back", "interrupted"):
+        if results[engine].status not in FINISHED_STATUSES:
             for later in ENGINES[ENGINES.index(engine) + 1:]:  # made writable, never written
                 try:
                     (out / later).rmdir()
@@ -430,11 +437,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
         if run.summary_problem:
             print(f"note: {run.summary_problem}; the run is labelled {run.label!r}, "
                   "without its slip target", file=sys.stderr)
-        tables.append((run.label, given, run.columns, run.slip_target, run))
-    labels = [label for label, *_ in tables]
-    differences = _setting_differences([run for *_, run in tables], labels)
+        tables.append((given, run))
+    labels = [run.label for _, run in tables]
+    differences = _setting_differences([run for _, run in tables], labels)
     runs = {}
-    for k, (label, given, columns, _, _) in enumerate(tables):
+    for k, ((given, run), label) in enumerate(zip(tables, labels)):
         # Runs of one scenario on one engine (a sweep of --set values, say) are told apart by
         # the settings in which their scenario.toml differ, else by where they were read
         # from, and that by their place in the list if need be.
@@ -446,14 +453,14 @@ def cmd_plot(args: argparse.Namespace) -> int:
             label = f"{label} {given}"
         if label in runs:
             label = f"{label} ({k + 1})"
-        runs[label] = columns
+        runs[label] = run.columns
     try:
         prepare_output_dir(out.parent, [out.name])
     except OutputError as err:
         raise CliError(str(err)) from None
     # The legend tells the settings apart: the title names each scenario and engine once.
     title = args.title or " vs ".join(runs if args.label else dict.fromkeys(labels))
-    plot_comparison(runs, out, title, [target for _, _, _, target, _ in tables])
+    plot_comparison(runs, out, title, [run.slip_target for _, run in tables])
     print(f"wrote {out}")
     return 0
 
@@ -734,7 +741,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())
 
     unfinished = [k for k, (_, summary) in enumerate(rows)
-                  if summary["status"] in ("diverged", "rolled_back")]
+                  if summary["status"] in CUT_SHORT_STATUSES]
     if unfinished:  # their rows are numbers of runs cut short: say so where it is seen
         shown = "; ".join(f"run {k + 1} ({settings_of(k)}), {rows[k][1]['status']}: "
                           f"{rows[k][1]['reason']}" for k in unfinished[:3])

@@ -13,6 +13,7 @@ from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .params import Scenario
 from .results import (
+    FINISHED_STATUSES,
     METRIC_UNITS,
     Announcer,
     atomic_write_text,
@@ -398,9 +399,8 @@ def difference_breakdown(reference: RunResult, other: RunResult,
     """
     a = reference.trajectory.as_dict()
     b = other.trajectory.as_dict()
-    finished = ("completed", "stopped")
-    if "traction_uniform" not in b or reference.status not in finished \
-            or other.status not in finished:
+    if "traction_uniform" not in b or reference.status not in FINISHED_STATUSES \
+            or other.status not in FINISHED_STATUSES:
         return None
     scenario = reference.scenario
     metric = headline_metric(scenario)

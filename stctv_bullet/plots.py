@@ -118,10 +118,15 @@ def _narrow_to_controlled(ax: Axes, runs: Mapping[str, Mapping[str, np.ndarray]]
         spans.append(slip_axis_limits(cols["slip"], active > 0.5, marks))
     if not spans or any(span is None for span in spans):
         return
-    ax.set_ylim(min(lo for lo, _ in spans), max(hi for _, hi in spans))
-    slips = np.concatenate([cols["slip"] for cols in runs.values()])
-    ax.plot([], [], " ", label=f"the axis narrowed; the slip spans {float(np.min(slips)):.3g} "
-                               f"to {float(np.max(slips)):.3g}")
+    _narrow(ax, (min(lo for lo, _ in spans), max(hi for _, hi in spans)),
+            np.concatenate([cols["slip"] for cols in runs.values()]))
+
+
+def _narrow(ax: Axes, limits: tuple[float, float], slip: np.ndarray) -> None:
+    """Narrow the slip axis to ``limits``, the legend giving the whole span of ``slip``."""
+    ax.set_ylim(*limits)
+    ax.plot([], [], " ", label=f"the axis narrowed; the slip spans {float(np.min(slip)):.3g} "
+                               f"to {float(np.max(slip)):.3g}")
 
 
 def run_figure(
@@ -257,10 +262,7 @@ def _mark_drivers_rows(ax: Axes, t: np.ndarray, slip: np.ndarray, controlled: np
                    label="the driver's demand (TC not acting)" if k == 0 else None)
     limits = slip_axis_limits(slip, controlled, marks)
     if limits is not None:
-        ax.set_ylim(*limits)
-        ax.plot([], [], " ", label=f"the axis narrowed; the slip spans {float(np.min(slip)):.3g} to "
-                                   f"{float(np.max(slip)):.3g}")
-    ax.legend(loc="best", fontsize=8)
+        _narrow(ax, limits, slip)
 
 
 #: Longest title line (characters): what an 8-inch figure holds at the title's font size

@@ -9,7 +9,7 @@ import os
 import tempfile
 import tomllib
 import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -139,6 +139,12 @@ STOP_SPEED = 0.05
 #: the analytic plant less); from zero torque the multibody dips 31 mm/s at 10 % and passes
 #: this at 15 deg (README, "On a slope").
 ROLLBACK_SPEED = 0.1
+
+#: How a run that ran to its end ended (``RunResult.status``): its numbers are whole.
+FINISHED_STATUSES = ("completed", "stopped")
+#: How a run cut short by the physics ended: its numbers are those of a run cut short
+#: (``"interrupted"`` is the user's signal, the third way to end early).
+CUT_SHORT_STATUSES = ("diverged", "rolled_back")
 
 
 def format_number(x: float) -> str:
@@ -397,12 +403,6 @@ def settling_time(t: np.ndarray, slip: np.ndarray, target: float,
     return float(t[last + 1])
 
 
-def _worst(values: Iterable[float | None]) -> float | None:
-    """The largest of values that are all numbers or all None (the sides of one run)."""
-    numbers = [value for value in values if value is not None]
-    return max(numbers) if numbers else None
-
-
 def _finite_or_none(x: float | None) -> float | None:
     if x is None or not math.isfinite(x):
         return None
@@ -450,12 +450,11 @@ def summarize(
     held = slip[mask]  # the rows the controller set
     summary["settling_time"] = settling_time(t[mask], held, slip_target) if len(held) else None
     summary["in_band_share"] = in_band_share(t[mask], held, slip_target)
-    # With [controller] per_side each sprocket has its own actuator: the worse side counts
-    # (the two sides' mean, the torque column, can hide opposite moves).
+    # With [controller] per_side each sprocket has its own actuator: each side's torque (the
+    # two sides' mean, the torque column, can hide opposite moves).
     sides = [columns[name] for name in ("torque_left", "torque_right") if name in columns]
-    efforts = [control_effort(t, slip, torque, mask, slip_target, period, torque_step_max)
-               for torque in (sides or [columns.get("torque")])]
-    summary.update({key: _worst(effort[key] for effort in efforts) for key in efforts[0]})
+    torques = sides or ([columns["torque"]] if "torque" in columns else [])
+    summary.update(control_effort(t, slip, torques, mask, slip_target, period, torque_step_max))
     summary["final_slip"] = float(held[-1]) if len(held) else None
     # The deepest slip while the controller held it: what an anti-lock run is judged by, as
     # max_slip takes in the driver's locked brake at the end.
@@ -493,7 +492,7 @@ def in_band_share(t: np.ndarray, slip: np.ndarray, target: float) -> float | Non
     return inside / rows
 
 
-def control_effort(t: np.ndarray, slip: np.ndarray, torque: np.ndarray | None,
+def control_effort(t: np.ndarray, slip: np.ndarray, torques: Sequence[np.ndarray],
                    controlled: np.ndarray, target: float, period: float | None,
                    torque_step_max: float | None) -> dict[str, float | None]:
     """How closely and at what cost the controller held the slip, over the controlled rows
@@ -507,11 +506,11 @@ def control_effort(t: np.ndarray, slip: np.ndarray, torque: np.ndarray | None,
       largest (``torque_rate_max`` times the period, to 1e-9): the law asking for more than
       the actuator gives.
 
-    :func:`summarize` takes the torque's two of each sprocket's torque where the run has one
-    a side (``[controller] per_side``), the larger of the two sides.
+    ``torques`` holds the torque column, or with ``[controller] per_side`` each sprocket's,
+    whose own actuator it is: the torque's two are then the larger of the sides'.
 
-    Each is None without such rows (or without ``torque``, ``period`` or ``torque_step_max``
-    for the torque's). The sums run row by row (``np.cumsum``), as the batch gathers them.
+    Each is None without such rows (or without a torque, ``period`` or ``torque_step_max`` for
+    the torque's). The sums run row by row (``np.cumsum``), as the batch gathers them.
     """
     late = np.flatnonzero(controlled & (t >= IN_BAND_START))
     late = late[late > 0]  # a change needs the row before (always there from 1 s on)
@@ -521,15 +520,15 @@ def control_effort(t: np.ndarray, slip: np.ndarray, torque: np.ndarray | None,
         return effort
     error = slip[late] - target
     effort["slip_error_rms"] = math.sqrt(float(np.cumsum(error * error)[-1]) / len(late))
-    if torque is None:
-        return effort
-    change = torque[late] - torque[late - 1]
-    if period is not None:
-        rate = change / period
-        effort["torque_rate_rms"] = math.sqrt(float(np.cumsum(rate * rate)[-1]) / len(late))
-    if torque_step_max is not None:
-        limited = np.abs(change) >= torque_step_max * RATE_LIMIT_TOLERANCE
-        effort["rate_limited_share"] = int(np.count_nonzero(limited)) / len(late)
+    changes = [torque[late] - torque[late - 1] for torque in torques]
+    if changes and period is not None:
+        rates = [change / period for change in changes]
+        effort["torque_rate_rms"] = max(
+            math.sqrt(float(np.cumsum(rate * rate)[-1]) / len(late)) for rate in rates)
+    if changes and torque_step_max is not None:
+        limit = torque_step_max * RATE_LIMIT_TOLERANCE
+        effort["rate_limited_share"] = max(
+            int(np.count_nonzero(np.abs(change) >= limit)) for change in changes) / len(late)
     return effort
 
 
