@@ -32,6 +32,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
+from .batch import MAX_SWEEP_RUNS
 from .params import Scenario
 from .results import atomic_write_text
 
@@ -45,7 +46,7 @@ BARE_TORQUE = 5_800.0
 #: Most runs a figure may be the median of, and most parameter sets of the batch figure (a
 #: sweep's own bound: 10 million sets asked for 8 GB and did not end).
 MAX_REPEAT = 100
-MAX_BATCH_SETS = 100_000
+MAX_BATCH_SETS = MAX_SWEEP_RUNS
 
 
 def bench_scenario() -> Scenario:

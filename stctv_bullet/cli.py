@@ -24,6 +24,8 @@ from .params import TERRAIN_PRESETS, VEHICLE_PRESETS, Scenario, ground_name
 from .results import (
     CUT_SHORT_STATUSES,
     FINISHED_STATUSES,
+    METRIC_LABELS,
+    METRIC_UNITS,
     atomic_write_text,
     format_number,
     json_text,
@@ -198,23 +200,15 @@ def _print_summary(result: RunResult) -> None:
     if change is not None:  # and so does a second ground
         rows.append(("new ground", change.name(result.scenario.terrain), ""))
         rows.append(("new ground at", change.distance, "m"))
+    shown = ["final_speed", "distance", "max_slip", "controlled_max_slip", "final_slip",
+             "settling_time", "in_band_share", "slip_error_rms", "torque_rate_rms",
+             "rate_limited_share"] + (["stop_time", "stop_distance"] if "stop_time" in m else [])
     rows += [
-        ("slip target", m["slip_target"], "-"),
+        (METRIC_LABELS["slip_target"], m["slip_target"], "-"),
         # settling_time and in_band_share are taken in this band, which follows the target
         ("band, +/-", settling_band(m["slip_target"]), "-"),
-        ("final speed", m["final_speed"], "m/s"),
-        ("distance", m["distance"], "m"),
-        ("max slip", m["max_slip"], "-"),
-        ("max slip, TC", m["controlled_max_slip"], "-"),
-        ("final slip", m["final_slip"], "-"),
-        ("settling time", m["settling_time"], "s"),
-        ("in band, 1 s on", m["in_band_share"], "-"),
-        ("slip error rms", m["slip_error_rms"], "-"),
-        ("torque rate rms", m["torque_rate_rms"], "N m/s"),
-        ("rate-limited", m["rate_limited_share"], "-"),
+        *[(METRIC_LABELS[name], m[name], METRIC_UNITS[name]) for name in shown],
     ]
-    if "stop_time" in m:
-        rows += [("stop time", m["stop_time"], "s"), ("stop distance", m["stop_distance"], "m")]
     for label, value, unit in rows:
         if isinstance(value, float):
             value = f"{value:.4g}"

@@ -14,6 +14,8 @@ from .loop import RunResult
 from .params import Scenario
 from .results import (
     FINISHED_STATUSES,
+    IN_BAND_START,
+    METRIC_LABELS,
     METRIC_UNITS,
     Announcer,
     atomic_write_text,
@@ -25,7 +27,7 @@ from .runner import crossing_distances, terrain_change_document
 from .terrain import TerrainModel, normal_load, peak_slip, slip_ratio, tractive_force
 
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
-SLIP_COMPARISON_START = 1.0
+SLIP_COMPARISON_START = IN_BAND_START  # the metrics' late rows start there too
 
 #: The files :func:`compare_runs` writes.
 COMPARISON_FILES = ("comparison.json", "comparison.png")
@@ -251,15 +253,6 @@ def compare_runs(results: Mapping[str, RunResult], out_dir: str | Path,
     return done.finish()
 
 
-#: Labels of the side-by-side metrics in :func:`comparison_lines` (units: ``METRIC_UNITS``).
-_METRIC_LABELS = {"final_speed": "final speed", "distance": "distance", "stop_time": "stop time",
-                  "stop_distance": "stop distance", "settling_time": "settling time",
-                  "in_band_share": "in band, 1 s on", "slip_error_rms": "slip error rms",
-                  "torque_rate_rms": "torque rate rms", "rate_limited_share": "rate-limited",
-                  "max_slip": "max slip", "controlled_max_slip": "max slip, TC",
-                  "final_slip": "final slip"}
-
-
 def _cell(value: Any) -> str:
     return "-" if value is None else f"{value:.4g}" if isinstance(value, float) else str(value)
 
@@ -283,7 +276,7 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
         lines.append(f"  {'metric':<24} {reference:>10} {other:>10} {'difference':>10}")
         estimate = m.get("load_transfer_estimate") or {}
         for key, values in m["metrics"].items():
-            label, unit = _METRIC_LABELS[key], METRIC_UNITS[key]
+            label, unit = METRIC_LABELS[key], METRIC_UNITS[key]
             rel, difference = values["relative_diff"], values["difference"]
             if key in ABSOLUTE_DIFFERENCE:
                 # a slip to four decimals, a time to three significant digits with its unit
@@ -305,7 +298,7 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
             if "after_common_time" in rel:
                 parts.append(f"after the first stop {100 * rel['after_common_time']:+.2f} %")
             parts.append(f"residual {100 * rel['residual']:+.2f} %")
-            label = _METRIC_LABELS[breakdown["metric"]]
+            label = METRIC_LABELS[breakdown["metric"]]
             lines.append(f"  {label} difference by the force it comes from (measured): "
                          f"{', '.join(parts)}")
         slip = m["slip_mean_abs_diff_after_1s"]

@@ -97,6 +97,15 @@ METRIC_UNITS: dict[str, str] = {
     "duration": "s",
 }
 
+#: How the printed summary and compare's table name the metrics (units: METRIC_UNITS).
+METRIC_LABELS = {"final_speed": "final speed", "distance": "distance", "max_slip": "max slip",
+                 "controlled_max_slip": "max slip, TC", "final_slip": "final slip",
+                 "slip_target": "slip target", "settling_time": "settling time",
+                 "in_band_share": "in band, 1 s on", "slip_error_rms": "slip error rms",
+                 "torque_rate_rms": "torque rate rms", "rate_limited_share": "rate-limited",
+                 "stop_time": "stop time", "stop_distance": "stop distance",
+                 "duration": "duration"}
+
 #: Band around the slip target that counts as settled (-): the paper's target 0.2 with a
 #: tenth of it, 0.02, and never wider. A tenth of the target below that (:func:`settling_band`),
 #: so that on stiff snow (peak 0.018) the band does not take in a slip of 0: an absolute 0.02

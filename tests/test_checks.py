@@ -102,7 +102,9 @@ def test_a_run_is_checked_on_its_summary_numbers() -> None:
     outcome = evaluate(checks, run_values(summary), run_names())
     assert [r.value for r in outcome] == [summary["final_speed"], summary["settling_time"],
                                           summary["final_slip"]]
-    assert [r.passed for r in outcome] == [True, summary["settling_time"] <= 0.05, True]
+    # ideal sensors: 13.83 m/s, settled at 0.078 s (README), final slip 0.2
+    assert summary["settling_time"] == pytest.approx(0.078, abs=5e-4)
+    assert [r.passed for r in outcome] == [True, False, True]
     assert outcome[0].unit == "m/s" and outcome[1].unit == "s"
 
 

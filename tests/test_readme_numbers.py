@@ -24,6 +24,7 @@ from conftest import (
 
 from stctv_bullet.loop import run_closed_loop
 from stctv_bullet.plants.analytic import AnalyticPlant
+from stctv_bullet.results import IN_BAND_START
 
 README = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
 
@@ -492,9 +493,9 @@ def test_a_late_excursion_and_the_share_in_band() -> None:
     t, slip, va = cols["t"][held], cols["slip"][held], cols["va"][held]
     outside = np.abs(slip - result.slip_target) > settling_band(result.slip_target)
     last_in = np.flatnonzero(~outside)[-1]
-    assert not np.any(outside[(t >= 1.0) & (t <= t[last_in])])  # one excursion, at the end
+    assert not np.any(outside[(t >= IN_BAND_START) & (t <= t[last_in])])  # one, at the end
     assert summary["settling_time"] is None
-    assert summary["in_band_share"] == np.mean(~outside[t >= 1.0])
+    assert summary["in_band_share"] == np.mean(~outside[t >= IN_BAND_START])
     release = scenario.controller.brake_release_speed
     assert va[-1] > release > cols["va"][~held & (cols["t"] > t[-1])][0]  # handed back next
     says(f"the slip leaves the band only in the last {t[-1] - t[last_in]:.2f} s before the brake "

@@ -746,8 +746,11 @@ def test_the_stiffness_limit_refuses_no_preset_at_any_allowed_step(preset: str, 
     scenario = scenario_from_dict({"terrain": {"preset": preset},
                                    "scenario": {"dt": dt, "control_rate": 1.0 / dt}}, "<test>")
     assert scenario.terrain == params.TERRAIN_PRESETS[preset] and scenario.run.dt == dt
+    # scenario_from_dict refuses past the limit; what is left to show is the margin: the
+    # M113 needs 2 000 a second on frozen snow and 20 000 on snow_literature (README) at any
+    # step, 2 % of the limit at most, and the count of a step rounds up by one substep at most
     per_second = substeps_at_rest(scenario.vehicle, scenario.terrain, dt) / dt
-    assert per_second <= MAX_SUBSTEPS_PER_SECOND
+    assert per_second <= 0.02 * MAX_SUBSTEPS_PER_SECOND + 1.0 / dt
 
 
 @pytest.mark.parametrize("dt, rate, tick, expected", [
