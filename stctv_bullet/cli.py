@@ -327,11 +327,11 @@ def _refuse_checks_no_run_can_have(checks: Sequence[Check],
     (a check that some can have fails on the others' rows)."""
     from .checks import why_no_value
 
-    kinds = {(s.braking, s.controller.enabled): s for s in scenarios}  # what decides it
     for check in checks:
-        reasons = [why_no_value(check, scenario) for scenario in kinds.values()]
-        if all(reasons):
-            raise CliError(f"--check {check.text!r}: {reasons[0]}; so are all the sweep's runs")
+        # all() stops at the first run that can have it (the first, as a rule): ~1 us a run
+        if all(why_no_value(check, scenario) for scenario in scenarios):
+            reason = why_no_value(check, scenarios[0])
+            raise CliError(f"--check {check.text!r}: {reason}; so are all the sweep's runs")
 
 
 def _print_checks(outcome: Sequence[Any]) -> None:

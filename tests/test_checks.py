@@ -237,6 +237,13 @@ def test_a_sweep_checks_every_run_and_names_those_that_fail(tmp_path: Path, caps
     driving, braking = sweep_rows(out)
     assert driving["checks_failed"] == "stop_distance<=30 (no value)"
     assert braking["checks_failed"] == ""
+    # the same for a metric from 1 s on, whatever the order of the runs (a 2 s run after a
+    # 0.5 s one was refused: the runs were told apart by braking and control alone)
+    for durations in ("2,0.5", "0.5,2"):
+        assert main(["sweep", "accel_frozen_snow", "--set", f"scenario.duration={durations}",
+                     "--check", "slip_error_rms<=0.01", "--out", str(out)]) == EXIT_CHECK_FAILED
+        short = next(row for row in sweep_rows(out) if row["scenario.duration"] == "0.5")
+        assert short["checks_failed"] == "slip_error_rms<=0.01 (no value)"
 
 
 def test_a_check_is_reported_on_one_line_in_its_own_words_with_every_digit(capsys,
