@@ -11,6 +11,13 @@ from typing import Any
 from .terrain import Number, _ops
 
 
+def torque_step_max(rate_max: Number, period: float) -> Number:
+    """The largest change of torque in one control period (N m): the rate limit (N m/s) times
+    the period (s). The actuator moves by it and the metrics tell a rate-limited tick by it, so
+    both take it from here."""
+    return rate_max * period
+
+
 def actuator_step(torque: Number, command: Number, step_max: Number, torque_max: Number,
                   xp: Any) -> Number:
     """Move from ``torque`` towards ``command`` by at most ``step_max``, within ``torque_max``.
@@ -55,7 +62,7 @@ class Actuator:
     def __init__(self, torque_max: Number, rate_max: Number, period: float,
                  initial_torque: Number) -> None:
         self._torque_max = torque_max
-        self._step_max = rate_max * period
+        self._step_max = torque_step_max(rate_max, period)
         self.torque = initial_torque
         self._xp: Any = None  # chosen at the first command: floats, or arrays for a batch
 

@@ -50,7 +50,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from . import __version__
-from .actuator import Actuator
+from .actuator import Actuator, torque_step_max
 from .controller import (
     ControlLaw,
     advance_layer,
@@ -594,7 +594,7 @@ class _Group:
         accel = vehicle_acceleration(forces, plant)
 
         stats = _Statistics(n, self.slip_target, self.tick_time, period,
-                            self.controller.torque_rate_max * period)
+                            torque_step_max(self.controller.torque_rate_max, period))
         store = {name: np.full((ticks + 1, n), np.nan) for name in self.names}
         active = np.ones(n, dtype=bool)
         all_active = True
@@ -696,28 +696,27 @@ class _Group:
         for x in state:
             finite &= np.isfinite(x)
         time = steps * self.dt
-        self._end_diverged(active & ~finite, active,
-                           lambda lane: non_finite_state(time, float(va[lane]), float(vt[lane])))
+        self._end_runs(active & ~finite, active,
+                       lambda lane: non_finite_state(time, float(va[lane]), float(vt[lane])))
 
     def _end_non_finite_commands(self, command: np.ndarray, est: Any, active: np.ndarray,
                                  time: float) -> None:
         """End the runs whose torque command is not finite (after their row), as alone."""
         va, accel, traction = (np.broadcast_to(x, command.shape)
                                for x in (est.va, est.accel, est.traction))
-        self._end_diverged(active & ~np.isfinite(command), active,
-                           lambda lane: non_finite_command(time, float(va[lane]),
-                                                           float(accel[lane]),
-                                                           float(traction[lane])))
+        self._end_runs(active & ~np.isfinite(command), active,
+                       lambda lane: non_finite_command(time, float(va[lane]), float(accel[lane]),
+                                                       float(traction[lane])))
 
     def _end_rolled_back(self, backwards: np.ndarray, active: np.ndarray, time: float,
                          va: np.ndarray) -> None:
         """End the runs rolling backwards (after their row), with the single run's status and
         message."""
-        self._end_diverged(backwards, active, lambda lane: rolled_back(time, float(va[lane])),
-                           status="rolled_back")
+        self._end_runs(backwards, active, lambda lane: rolled_back(time, float(va[lane])),
+                       status="rolled_back")
 
-    def _end_diverged(self, bad: np.ndarray, active: np.ndarray,
-                      error_of: Callable[[int], Exception], status: str = "diverged") -> None:
+    def _end_runs(self, bad: np.ndarray, active: np.ndarray,
+                  error_of: Callable[[int], Exception], status: str = "diverged") -> None:
         """Mark the runs ``bad`` with ``status`` and the single run's error, and no longer
         active."""
         for lane in np.flatnonzero(bad):

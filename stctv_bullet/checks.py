@@ -36,14 +36,6 @@ OPERATORS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt,
 }
 
-#: The numbers of a comparison that compare whole trajectories (``compare_metrics``), unit
-#: by the quantity they compare.
-SERIES_DIFFERENCES: dict[str, str] = {
-    "va_rms_diff": "m/s", "va_max_diff": "m/s", "vt_rms_diff": "m/s", "vt_max_diff": "m/s",
-    "slip_rms_diff": "-", "slip_max_diff": "-", "slip_mean_abs_diff_after_1s": "-",
-    "slip_mean_abs_diff_after_1s_all_rows": "-",
-}
-
 #: The suffix of a comparison's relative differences (fractions: 0.03 is 3 %).
 RELATIVE = ".relative_diff"
 #: The metrics that are shares of rows, from 0 to 1.
@@ -245,7 +237,7 @@ def run_names() -> dict[str, str]:
 
 def comparison_names(engines: Sequence[str]) -> dict[str, str]:
     """The quantities a check on ``compare`` may name, with their units."""
-    from .compare import SIDE_BY_SIDE
+    from .compare import SERIES_DIFFERENCES, SIDE_BY_SIDE
 
     names = dict(SERIES_DIFFERENCES)
     for metric in SIDE_BY_SIDE:
@@ -264,6 +256,8 @@ def run_values(summary: Mapping[str, Any]) -> dict[str, float | None]:
 def comparison_values(comparison: Mapping[str, Any]) -> dict[str, float | None]:
     """The checkable quantities of one comparison (``comparison.json``'s
     ``bullet_vs_analytic``)."""
+    from .compare import SERIES_DIFFERENCES
+
     values = {name: _number(comparison.get(name)) for name in SERIES_DIFFERENCES}
     for metric, side in comparison.get("metrics", {}).items():
         for part, value in side.items():

@@ -364,7 +364,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     scenario = load(args.scenario, args.set)
     _check_buildable(scenario, args.set)
-    checks = _read_checks(args.check, comparison_names(ENGINES), scenario)
+    names = comparison_names(ENGINES)
+    checks = _read_checks(args.check, names, scenario)
     out = Path(args.out) if args.out else _default_out("compare", scenario.name)
     files = [*COMPARISON_FILES, *(f"{engine}/{name}" for engine in ENGINES for name in RUN_FILES)]
     try:
@@ -390,7 +391,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             return _exit_status(results[engine])
     document = comparison_document(results)
     (comparison,) = document["comparisons"].values()
-    outcome = evaluate(checks, comparison_values(comparison), comparison_names(ENGINES))
+    outcome = evaluate(checks, comparison_values(comparison), names)
     if outcome:
         document["checks"] = [result.document() for result in outcome]
     compare_runs(results, out, document, on_written=_say_written)

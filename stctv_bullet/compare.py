@@ -29,6 +29,16 @@ from .terrain import TerrainModel, normal_load, peak_slip, slip_ratio, tractive_
 #: The comparison of slip skips the start-up transient (s), as the engine issue's criterion does.
 SLIP_COMPARISON_START = IN_BAND_START  # the metrics' late rows start there too
 
+#: The series :func:`compare_metrics` compares row by row, with their units.
+COMPARED_SERIES: dict[str, str] = {"va": "m/s", "vt": "m/s", "slip": "-"}
+#: The numbers of a comparison that compare whole trajectories, with their units: what
+#: :func:`compare_metrics` returns beside the metrics, and what a check on ``compare`` may name.
+SERIES_DIFFERENCES: dict[str, str] = {
+    **{f"{name}_{kind}_diff": unit for name, unit in COMPARED_SERIES.items()
+       for kind in ("rms", "max")},
+    "slip_mean_abs_diff_after_1s": "-", "slip_mean_abs_diff_after_1s_all_rows": "-",
+}
+
 #: The files :func:`compare_runs` writes.
 COMPARISON_FILES = ("comparison.json", "comparison.png")
 
@@ -62,7 +72,7 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
     b = other.trajectory.as_dict()
     n = _common_rows(reference, other)
     out: dict[str, Any] = {"rows_compared": n, "time_compared": float(a["t"][n - 1]) if n else 0.0}
-    for name in ("va", "vt", "slip"):
+    for name in COMPARED_SERIES:
         rms, largest = rms_and_max(b[name][:n], a[name][:n])
         out[f"{name}_rms_diff"] = rms
         out[f"{name}_max_diff"] = largest

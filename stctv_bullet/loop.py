@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .actuator import Actuator
+from .actuator import Actuator, torque_step_max
 from .controller import StctvController, non_finite_command
 from .params import Scenario
 from .plants.base import Plant, PlantDivergence, PlantState
@@ -113,7 +113,7 @@ class RunResult:
         controller, period = self.scenario.controller, self.scenario.run.control_period
         metrics = summarize(columns, self.slip_target, self.scenario.braking, self.controlled,
                             period=period,
-                            torque_step_max=controller.torque_rate_max * period)
+                            torque_step_max=torque_step_max(controller.torque_rate_max, period))
         metrics.update(
             scenario=self.scenario.name,
             engine=self.engine,

@@ -123,6 +123,11 @@ def test_every_name_of_a_comparison_has_its_number_in_the_document() -> None:
     assert values["stop_distance.relative_diff"] == metrics["stop_distance"]["relative_diff"]
     assert values["slip_mean_abs_diff_after_1s"] == comparison["slip_mean_abs_diff_after_1s"]
     assert values["final_speed.relative_diff"] is None  # two stopped runs: none to speak of
+    # ... and the other way round: every whole-trajectory number the comparison gives can be
+    # checked (the row count and the time compared describe the comparison, not the runs).
+    series = {key for key, value in comparison.items() if isinstance(value, (int, float))
+              or value is None} - {"rows_compared", "time_compared"}
+    assert series and series <= set(names)
 
 
 def test_run_exits_4_on_a_failed_check_with_every_file_written(tmp_path: Path, capsys) -> None:
