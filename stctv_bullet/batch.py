@@ -60,7 +60,12 @@ from .controller import (
     resolve_slip_target,
     traction_control_active,
 )
-from .estimators import ESTIMATORS, GroundSpeedFilter, believed_terrain, estimate_state
+from .estimators import (
+    GroundSpeedFilter,
+    believed_terrain,
+    estimate_state,
+    estimator_lanes,
+)
 from .loop import rolled_back
 from .params import Scenario
 from .plants.analytic import (
@@ -541,12 +546,7 @@ class _Group:
         self.slip_target = np.array([
             resolve_slip_target(s.controller, s.vehicle, s.terrain, s.driver.torque)
             for s in scenarios])
-        for s in scenarios:
-            if s.controller.estimator not in ESTIMATORS:
-                raise ValueError(f"estimator must be one of {ESTIMATORS}, "
-                                 f"not {s.controller.estimator!r}")
-        model = np.array([s.controller.estimator == "model" for s in scenarios])
-        self.use_model: Any = bool(model[0]) if (model == model[0]).all() else model
+        self.estimator = estimator_lanes([s.controller.estimator for s in scenarios])
         self.braking = np.array([s.braking for s in scenarios])
         self.any_braking = bool(self.braking.any())
         # Results, filled by run().
@@ -621,7 +621,7 @@ class _Group:
                         va_est = speed_filter.update(ground_speed, accel_meas)
                     # Controller and actuator.
                     est = estimate_state(va_est, omega, omega, accel_meas - speed_filter.offset,
-                                         radius, mass, terrain, self.use_model)
+                                         radius, mass, terrain, self.estimator)
                     torque_law, s = control_torque(est, phi, law)
                     phi_row = phi
                     phi = advance_layer(phi, law)

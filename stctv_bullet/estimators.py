@@ -31,14 +31,13 @@ state and call them.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from .params import (
-    ESTIMATORS,
     ControllerParams,
     Scenario,
     SensorParams,
@@ -302,22 +301,41 @@ class GroundSpeedFilter:
         return self.speed
 
 
-def _from_accelerometer(accel: Number, resistance: Number, mass: Number,
-                        grade_acceleration: Number) -> tuple[Number, Number]:
+def _from_accelerometer(slip: Number, accel: Number, resistance: Number, terrain: TerrainModel,
+                        mass: Number) -> tuple[Number, Number]:
     # "acceleration": x1dot = a_meas - g sin(grade), H = M a_meas + R(va).
-    return accel - grade_acceleration, mass * accel + resistance
+    return accel - terrain.grade_acceleration, mass * accel + resistance
 
 
-def _from_terrain_model(slip: Number, resistance: Number, terrain: TerrainModel,
-                        mass: Number, grade_acceleration: Number) -> tuple[Number, Number]:
+def _from_terrain_model(slip: Number, accel: Number, resistance: Number, terrain: TerrainModel,
+                        mass: Number) -> tuple[Number, Number]:
     # "model": H = H(i_meas, M g cos(grade)), x1dot = (H - R(va)) / M - g sin(grade).
     traction = terrain.traction(slip)
-    return (traction - resistance) / mass - grade_acceleration, traction
+    return (traction - resistance) / mass - terrain.grade_acceleration, traction
+
+
+#: Each estimator of :data:`~stctv_bullet.params.ESTIMATORS` (the names a scenario may give),
+#: as ``(slip, accel, resistance, terrain, mass) -> (x1dot, H)``: the measured slip (-), the
+#: accelerometer's reading less its offset (m/s^2), R(va) (N), the controller's terrain model
+#: and mass (kg); x1dot in m/s^2, H in N. A new estimator is a function here and its name there
+#: (a test holds the two lists equal).
+ESTIMATE_FUNCTIONS: dict[str, Callable[..., tuple[Number, Number]]] = {
+    "acceleration": _from_accelerometer,
+    "model": _from_terrain_model,
+}
+
+
+def _estimate_function(method: str) -> Callable[..., tuple[Number, Number]]:
+    try:
+        return ESTIMATE_FUNCTIONS[method]
+    except (KeyError, TypeError):
+        raise ValueError(f"estimator must be one of {tuple(ESTIMATE_FUNCTIONS)}, "
+                         f"not {method!r}") from None
 
 
 def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: Number,
                    radius: Number, mass: Number, terrain: TerrainModel,
-                   use_model: Any) -> Estimate:
+                   method: str | Mapping[str, np.ndarray]) -> Estimate:
     """The controller's estimate from the ground speed, the encoders and the accelerometer.
 
     Parameters
@@ -334,27 +352,47 @@ def estimate_state(va: Number, omega_left: Number, omega_right: Number, accel: N
     terrain : TerrainModel
         The controller's model of the ground under the vehicle: the snow, and the slope's
         ``g sin(grade)``, which x1dot leaves out.
-    use_model : bool or ndarray of bool
-        True for the ``"model"`` estimator, False for ``"acceleration"``; per run in a batch.
+    method : str or mapping of str to ndarray of bool
+        The estimator's name (:data:`ESTIMATE_FUNCTIONS`); for a batch mixing estimators,
+        each name with the runs that take it (:func:`estimator_lanes`).
+
+    Raises
+    ------
+    ValueError
+        For a name that is not an estimator's.
     """
     vt = (omega_left + omega_right) * (0.5 * radius)
     abs_va = terrain.xp.abs(va)
     slip, denominator = terrain.slip_and_denominator(va, vt, abs_va)
     resistance = terrain.resistance(va, abs_va)
-    grade_acceleration = terrain.grade_acceleration
-    if use_model is True:
-        x1dot, traction = _from_terrain_model(slip, resistance, terrain, mass,
-                                              grade_acceleration)
-    elif use_model is False:
-        x1dot, traction = _from_accelerometer(accel, resistance, mass, grade_acceleration)
-    else:  # a batch mixing both estimators: each run takes its own
-        x1dot_m, traction_m = _from_terrain_model(slip, resistance, terrain, mass,
-                                                  grade_acceleration)
-        x1dot_a, traction_a = _from_accelerometer(accel, resistance, mass, grade_acceleration)
-        x1dot = np.where(use_model, x1dot_m, x1dot_a)
-        traction = np.where(use_model, traction_m, traction_a)
+    if isinstance(method, str):
+        x1dot, traction = _estimate_function(method)(slip, accel, resistance, terrain, mass)
+    else:  # a batch mixing estimators: each run takes its own
+        x1dot = traction = 0.0
+        for name, lanes in method.items():
+            x1dot_of, traction_of = _estimate_function(name)(slip, accel, resistance, terrain,
+                                                             mass)
+            x1dot = np.where(lanes, x1dot_of, x1dot)
+            traction = np.where(lanes, traction_of, traction)
     return Estimate(va=va, vt=vt, slip=slip, accel=x1dot, traction=traction,
                     denominator=denominator)
+
+
+def estimator_lanes(methods: Sequence[str]) -> str | dict[str, np.ndarray]:
+    """The ``method`` of :func:`estimate_state` for a batch whose runs name ``methods``: the
+    one name if they share it, else each name with its runs' mask.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not an estimator's.
+    """
+    for method in methods:
+        _estimate_function(method)
+    names = np.asarray(methods)
+    if len(set(methods)) == 1:
+        return methods[0]
+    return {name: names == name for name in ESTIMATE_FUNCTIONS if name in methods}
 
 
 class StateEstimator:
@@ -384,9 +422,8 @@ class StateEstimator:
         period: float,
         initial_speed: float,
     ) -> None:
-        if method not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, not {method!r}")
-        self._use_model = method == "model"
+        _estimate_function(method)  # an unknown name stops here, not at the first tick
+        self._method = method
         self._radius = vehicle.r
         self._mass = vehicle.mass
         self._terrain = TerrainModel(vehicle, terrain)
@@ -412,7 +449,7 @@ class StateEstimator:
             va = meas.ground_speed
         self._last_accel_reading = accel = meas.accel - f.offset
         self._last = estimate_state(va, meas.omega_left, meas.omega_right, accel, self._radius,
-                                    self._mass, self._terrain, self._use_model)
+                                    self._mass, self._terrain, self._method)
         return self._last
 
     def side_estimates(self, meas: Measurements) -> tuple[Estimate, Estimate]:
@@ -431,6 +468,6 @@ class StateEstimator:
             raise RuntimeError("side_estimates() needs an update() first")
         left, right = (replace(estimate_state(common.va, omega, omega, self._last_accel_reading,
                                               self._radius, self._mass, self._terrain,
-                                              self._use_model), accel=common.accel)
+                                              self._method), accel=common.accel)
                        for omega in (meas.omega_left, meas.omega_right))
         return left, right

@@ -10,8 +10,13 @@ import numpy as np
 import pytest
 
 from conftest import estimator_run
-from stctv_bullet.estimators import GroundSpeedFilter, StateEstimator
-from stctv_bullet.params import SensorParams, TerrainParams, VehicleParams
+from stctv_bullet.estimators import (
+    ESTIMATE_FUNCTIONS,
+    GroundSpeedFilter,
+    StateEstimator,
+    estimator_lanes,
+)
+from stctv_bullet.params import ESTIMATORS, SensorParams, TerrainParams, VehicleParams
 from stctv_bullet.plants.base import PlantState
 from stctv_bullet.sensors import Encoder, SensorSuite
 
@@ -120,6 +125,14 @@ def test_model_estimator_uses_the_terrain_law() -> None:
     acc = StateEstimator("acceleration", SensorParams(ideal=True), v, snow, PERIOD, 10.0).update(m)
     assert acc.traction == pytest.approx(v.mass * 99.0 + motion_resistance(10.0, v, snow))
     assert e.va == 10.0  # ideal sensors: the radar passes through the filter
+
+
+def test_every_estimator_a_scenario_may_name_has_its_function() -> None:
+    """A name added to the scenario's list without its function (or the other way round)
+    would otherwise run as some other estimator, or be refused by the scenario check."""
+    assert tuple(ESTIMATE_FUNCTIONS) == ESTIMATORS
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        estimator_lanes(["acceleration", "blend"])
 
 
 def test_ground_speed_filter_learns_the_accelerometer_offset() -> None:
