@@ -56,6 +56,7 @@ from .controller import (
     advance_layer,
     bound_torque,
     control_torque,
+    law_sets_torque,
     non_finite_command,
     resolve_slip_target,
     traction_control_active,
@@ -625,8 +626,9 @@ class _Group:
                     torque_law, s = control_torque(est, phi, law)
                     phi_row = phi
                     phi = advance_layer(phi, law)
-                    controlled = traction_control_active(est.va, law)
-                    command = bound_torque(torque_law, est.va, law, controlled)
+                    law_on = traction_control_active(est.va, law)
+                    command = bound_torque(torque_law, est.va, law, law_on)
+                    controlled = law_sets_torque(command, law, law_on)
                     command_ok = math.isfinite(_sum_of(command, axis=None))
                     torque = actuator.apply(command)
                     # The row of this tick.

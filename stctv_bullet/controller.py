@@ -199,6 +199,20 @@ def traction_control_active(va: Number, law: ControlLaw) -> Any:
     return law.enabled & (va >= law.release_speed)
 
 
+def law_sets_torque(command: Number, law: ControlLaw, active: Any) -> Any:
+    """Whether the law, not the driver's demand, set the bounded ``command`` (bool, per run).
+
+    ``active`` is :func:`traction_control_active`. The law sets the torque only where it trims
+    the demand: a law asking for at least the driver's torque (the slip below its target at
+    part throttle or under a light brake) leaves the demand as it is, and such a row is the
+    driver's. The metrics of the controlled rows (settling, the band, the slip error) leave it
+    out: they judge how the controller held the slip, not a slip the driver never asked for.
+    """
+    if active is False:
+        return False
+    return active & (command != law.driver)
+
+
 def bound_torque(torque: Number, va: Number, law: ControlLaw, active: Any = None) -> Number:
     """The command after the driver's bounds, the brake release and the on/off switch (N m).
 
@@ -245,7 +259,8 @@ class ControlOutput:
     phi: float
     #: The estimate the law used.
     estimate: Estimate
-    #: Whether the law, rather than the driver's demand, set the command.
+    #: Whether the law, rather than the driver's demand, set the command
+    #: (:func:`law_sets_torque`; with ``per_side``, either sprocket's).
     active: bool = True
     #: With ``[controller] per_side``: each sprocket's command (left, right; N m), of which
     #: ``torque_cmd`` is the mean, and each track's own surface S (m/s). None otherwise.
@@ -294,7 +309,7 @@ class StctvController:
         torque = bound_torque(torque, est.va, self._law, active)
         if not self.per_side:
             return ControlOutput(torque_cmd=torque, s=s, phi=phi, estimate=est,
-                                 active=bool(active))
+                                 active=bool(law_sets_torque(torque, self._law, active)))
         # The same law on each track's own estimate, in the same boundary layer: the layer's
         # thickness does not depend on S, so one layer serves both surfaces.
         commands, surfaces = [], []
@@ -302,7 +317,8 @@ class StctvController:
             side_torque, side_s = control_torque(side, phi, self._law)
             commands.append(bound_torque(side_torque, est.va, self._law, active))
             surfaces.append(side_s)
+        trims = any(law_sets_torque(command, self._law, active) for command in commands)
         return ControlOutput(torque_cmd=0.5 * (commands[0] + commands[1]), s=s, phi=phi,
-                             estimate=est, active=bool(active),
+                             estimate=est, active=trims,
                              side_commands=(commands[0], commands[1]),
                              side_surfaces=(surfaces[0], surfaces[1]))

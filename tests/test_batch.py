@@ -74,6 +74,12 @@ def mixed_runs(ideal: bool) -> list[Scenario]:
                 initial=dict(va=12.0, vt=12.0), sensors=dict(seed=11)),
         changed(accel, terrain=dict(c=800.0, phi_deg=25.0, kr=0.5), driver=dict(torque=7000.0),
                 controller=dict(lam=0.0, eta=3000.0, phi0=100.0), sensors=dict(seed=5)),
+        # a stop from 4 m/s: the brake goes back to the driver near 1.2 s, within the default
+        # test's 1.5 s, so the controlled rows' mask is tested by it, not by the slow runs only
+        changed(brake, initial={"va": 4.0, "vt": 4.0}, sensors={"seed": 13}),
+        # part throttle and a light brake: the driver's demand, not the law, sets most rows
+        changed(accel, driver={"torque": 3000.0}, sensors={"seed": 17}),
+        changed(brake, driver={"torque": -2000.0}, sensors={"seed": 19}),
     ]
 
 
@@ -112,11 +118,13 @@ def test_batch_equals_single_runs(ideal: bool, seconds: float | None) -> None:
         alone = single(scenario)
         assert_same_summary(result.summaries[index], alone.summary())
         assert result.rows[index] == len(alone.trajectory)
-        if index in (0, 3, 5, 6):
+        if index in (0, 3, 5, 6, 9, 10):
             assert_same_trajectory(result.trajectory(index), alone.trajectory.as_dict())
-    statuses = set(result.status)
-    # both kinds of ending are in the full mix
-    assert statuses == ({"completed"} if seconds is not None else {"completed", "stopped"})
+    # both kinds of ending are in the mix, and runs the driver's demand sets for the most part
+    assert set(result.status) == {"completed", "stopped"}
+    assert result.status[9] == "stopped"
+    for lane in (10, 11):
+        assert 0.0 < np.mean(result.trajectory(lane)["tc_active"]) < 0.01
 
 
 def test_a_run_that_stops_does_not_disturb_the_others() -> None:

@@ -282,6 +282,27 @@ def test_per_side_on_the_one_track_analytic_plant_is_the_common_command_bit_for_
         np.testing.assert_array_equal(per_side[f"s_{side}"], common["s"])
 
 
+@pytest.mark.parametrize("name, demand", [("accel_frozen_snow", 3000.0),
+                                          ("brake_frozen_snow", -2000.0)])
+def test_a_demand_the_law_does_not_trim_is_the_drivers_row(name: str, demand: float) -> None:
+    """At part throttle or under a light brake the law asks for at least the driver's torque
+    (the slip stays short of its target: 0.04 against 0.2, -0.023 against -0.2), so the demand
+    passes: those rows are the driver's (``tc_active`` 0), and the metrics of the controlled
+    rows do not score the controller on a slip nobody asked it to hold."""
+    scenario = replace(shipped(name, ideal=False), driver=DriverParams(torque=demand))
+    result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
+    cols = result.trajectory.as_dict()
+    drivers = cols["torque_cmd"] == demand
+    assert drivers.mean() > 0.99  # measured: all but 1 and 2 rows
+    np.testing.assert_array_equal(cols["tc_active"], np.where(drivers, 0.0, 1.0))
+    assert np.all(np.abs(cols["slip"][cols["t"] >= 1.0]) < 0.15)  # short of the target's 0.2
+    summary = result.summary()
+    assert summary["in_band_share"] is None and summary["slip_error_rms"] is None
+    # the full demand where the law would trim it: the shipped runs are the law's throughout
+    full = analytic_run(name, False).trajectory.as_dict()
+    assert np.all(full["tc_active"][full["va_meas"] >= 0.5] == 1.0)
+
+
 def test_below_the_release_speed_the_braking_driver_takes_over() -> None:
     """Anti-lock below ``brake_release_speed`` (0.5 m/s of estimated ground speed) hands the
     driver's brake back, as anti-lock systems do: every row below it is the driver's, every
