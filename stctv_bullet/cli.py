@@ -960,11 +960,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         except OSError:
             pass
         return EXIT_CANNOT_WRITE
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except RunInterrupted as err:
-        print("interrupted", file=sys.stderr)
-        return 128 + err.signal_number
+    except (KeyboardInterrupt, RunInterrupted) as err:
+        # Outside a run (whose own stop says so and keeps its rows): while loading, or while
+        # the files of a finished run are written, each whole or not at all.
+        number = int(getattr(err, "signal_number", signal.SIGINT))
+        try:
+            print(f"error: interrupted by signal {number}; the files written before it, if "
+                  "any, are listed above, each whole; no other was written", file=sys.stderr)
+        except OSError:
+            pass
+        return 128 + number
     finally:
         signal.signal(signal.SIGTERM, previous)

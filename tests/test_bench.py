@@ -61,7 +61,9 @@ def test_a_benchmark_run_that_does_not_complete_stops_it_and_writes_nothing(
     assert main(["bench", "--repeat", "1", "--batch-sets", "2", "--out", str(out)]) == exit_status
     assert not out.exists()
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1] == ("interrupted" if status == "interrupted" else
+    assert err[-1] == ("error: interrupted by signal 15; the files written before it, if any, "
+                       "are listed above, each whole; no other was written"
+                       if status == "interrupted" else
                        "error: the benchmark's analytic run did not complete: diverged, stopped "
                        "here; nothing written")
 

@@ -65,6 +65,35 @@ def test_signal_keeps_complete_rows_and_marks_the_summary(tmp_path: Path, sig: i
     assert np.all(np.isfinite(cols["va"]))
 
 
+def test_a_signal_while_the_files_are_written_names_what_was_written(
+        tmp_path: Path, monkeypatch, capsys) -> None:
+    """A signal after the run, while its figure is drawn: the data files are whole (the run
+    completed, and its summary says so), the figure is not written, and the message says
+    which files there are (those the ``wrote`` lines named)."""
+    import stctv_bullet.plots
+
+    def stopped(*args, **kwargs):
+        raise cli.RunInterrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(stctv_bullet.plots, "plot_run", stopped)
+    out = tmp_path / "run"
+    status = cli.main(["run", "accel_frozen_snow", "--engine", "analytic", "--out", str(out),
+                       "--set", "scenario.duration=0.2"])
+    captured = capsys.readouterr()
+    assert status == 128 + signal.SIGTERM
+    assert captured.err.strip() == (
+        f"error: interrupted by signal {int(signal.SIGTERM)}; the files written before it, if "
+        "any, are listed above, each whole; no other was written")
+    wrote = [line.removeprefix("wrote ") for line in captured.out.splitlines()
+             if line.startswith("wrote ")]
+    assert sorted(Path(name).name for name in wrote) == sorted(
+        path.name for path in out.iterdir()) == ["scenario.toml", "summary.json",
+                                                 "trajectory.csv"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["rows"] == len(
+        read_csv(out / "trajectory.csv")["t"])
+
+
 def _children(pid: int) -> list[int]:
     """Live child processes of ``pid`` (Linux /proc)."""
     path = Path(f"/proc/{pid}/task/{pid}/children")
