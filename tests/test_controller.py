@@ -353,3 +353,19 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
     realistic = analytic_run("accel_frozen_snow", False).trajectory
     s, phi = realistic.column("s")[1:], realistic.column("phi")[1:]
     assert round(float(np.max(np.abs(s))), 3) == 0.069 and np.all(np.abs(s) <= phi)
+    # the whole shipped run: with ideal sensors the same bits; with the realistic ones the
+    # same speeds and slips, and the torque off by its last bit on a few rows (README)
+    for ideal in (True, False):
+        shipped_run = shipped("accel_frozen_snow", ideal=ideal)
+        whole = run_batch([replace(shipped_run, controller=replace(shipped_run.controller,
+                                                                  eta=eta))
+                           for eta in (100.0, 16_000.0, 160_000.0)],
+                          trajectories=["va", "slip", "torque"])
+        paper = whole.trajectory(1)
+        for k in (0, 2):
+            run = whole.trajectory(k)
+            assert np.array_equal(run["va"], paper["va"])
+            assert np.array_equal(run["slip"], paper["slip"])
+            differ = run["torque"] != paper["torque"]
+            assert differ.sum() == 0 if ideal else 0 < differ.sum() <= 15  # measured 15, 10
+            assert np.max(np.abs(run["torque"] - paper["torque"])) <= 1e-12
