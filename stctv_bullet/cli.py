@@ -382,7 +382,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for engine in ENGINES:
         results[engine] = run_scenario(scenario, engine, gui=False, progress=True)
         write_run(results[engine], out / engine, on_written=_say_written)
-        if results[engine].status not in FINISHED_STATUSES:
+        # A run that rolled back (a physical outcome) is compared over the rows both runs
+        # have: whether the other engine rolls back too, and when, is what a user asks next.
+        # A diverged run (a numerical failure) or an interrupted one stops the command.
+        if results[engine].status not in (*FINISHED_STATUSES, "rolled_back"):
             for later in ENGINES[ENGINES.index(engine) + 1:]:  # made writable, never written
                 try:
                     (out / later).rmdir()

@@ -66,7 +66,7 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         difference after :data:`SLIP_COMPARISON_START`, and the summary metrics side by side with
         their ``difference`` (other minus reference, in the metric's unit) and
         ``relative_diff`` (that over ``|reference|``; None at a zero reference and for the final
-        speed of two stopped runs).
+        speed of two runs that both stopped or both rolled back).
     """
     a = reference.trajectory.as_dict()
     b = other.trajectory.as_dict()
@@ -87,9 +87,11 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         late &= reference.controlled[:n] & other.controlled[:n]
     out["slip_mean_abs_diff_after_1s"] = float(np.mean(slip_diff[late])) if late.any() else None
     ma, mb = reference.summary(), other.summary()
-    # A stopped run's final speed is whatever it was on the row below the stop speed: no
-    # relative difference to speak of (the stopping distance and time carry the result).
-    stopped = reference.status == other.status == "stopped"
+    # A stopped run's final speed is whatever it was on the row below the stop speed, a
+    # rolled-back run's on the row past the rollback speed: no relative difference to speak
+    # of (the stopping distance and time, or the times the runs end, carry the result).
+    stopped = reference.status == other.status and reference.status in ("stopped",
+                                                                         "rolled_back")
     side: dict[str, Any] = {}
     for key in SIDE_BY_SIDE:
         if key not in ma and key not in mb:

@@ -426,6 +426,28 @@ def test_a_run_that_rolls_back_ends_rolled_back_not_diverged(tmp_path: Path, cap
     assert summary["status"] == "rolled_back" and summary["rows"] > 1
 
 
+@pytest.mark.bullet
+def test_compare_runs_both_engines_when_one_rolls_back(tmp_path: Path, capsys) -> None:
+    """Rolling back is a physical outcome: compare goes on to the other engine and compares
+    the two over the rows both have (exit 3, each run's end said). 1 000 N m up 20 deg: both
+    roll back, the analytic run first (measured 0.14 / 0.24 s)."""
+    out = tmp_path / "cmp"
+    assert main(["compare", "--set", "terrain.grade_deg=20", "--set", "scenario.duration=0.6",
+                 "--set", "driver.torque=1000.0", "--set", "initial.torque=1000.0",
+                 "--out", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("rolled backwards" in line for line in err)
+    document = json.loads((out / "comparison.json").read_text())
+    assert document["status"] == {"bullet": "rolled_back", "analytic": "rolled_back"}
+    (comparison,) = document["comparisons"].values()
+    rows = {engine: json.loads((out / engine / "summary.json").read_text())["rows"]
+            for engine in ("analytic", "bullet")}
+    assert comparison["rows_compared"] == min(rows.values()) > 1
+    # both ended on the row past the rollback speed: no relative difference to speak of
+    assert comparison["metrics"]["final_speed"]["relative_diff"] is None
+    assert (out / "comparison.png").is_file()
+
+
 def test_a_plain_sweep_says_which_runs_did_not_complete(tmp_path: Path, capsys) -> None:
     """Up a 20 deg grade the shipped start rolls back (16.2 deg is the steepest its peak
     climbs): the row is written with status rolled_back, and a note names it, its settings as
