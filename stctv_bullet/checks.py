@@ -29,7 +29,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from .params import Scenario
-from .results import FINISHED_STATUSES, IN_BAND_START, METRIC_UNITS, format_number
+from .results import (
+    FINISHED_STATUSES,
+    IN_BAND_START,
+    METRIC_UNITS,
+    format_number,
+    metrics_where,
+)
 
 #: The comparison operators a check may use, and what each means.
 OPERATORS: dict[str, Callable[[float, float], bool]] = {
@@ -39,13 +45,13 @@ OPERATORS: dict[str, Callable[[float, float], bool]] = {
 #: The suffix of a comparison's relative differences (fractions: 0.03 is 3 %).
 RELATIVE = ".relative_diff"
 #: The metrics that are shares of rows, from 0 to 1.
-SHARES = ("in_band_share", "rate_limited_share")
+SHARES = metrics_where(share=True)
 
 #: The metrics only a braking run has, and those only the rows under traction control give.
-BRAKING_ONLY = ("stop_time", "stop_distance")
+BRAKING_ONLY = metrics_where(rows="braking")
 #: Of the latter, those taken from ``results.IN_BAND_START`` on, which a shorter run has not.
-FROM_BAND_START = ("in_band_share", "slip_error_rms", "torque_rate_rms", "rate_limited_share")
-CONTROLLED_ONLY = ("settling_time", "controlled_max_slip", "final_slip", *FROM_BAND_START)
+FROM_BAND_START = metrics_where(rows="late")
+CONTROLLED_ONLY = (*metrics_where(rows="controlled"), *FROM_BAND_START)
 
 _CHECK = re.compile(r"^\s*(?:(abs)\(\s*([A-Za-z0-9_.]+)\s*\)|([A-Za-z0-9_.]+))\s*"
                     r"(<=|>=|<|>)\s*([^\s<>=]\S*)\s*$")

@@ -29,6 +29,7 @@ from .results import (
     atomic_write_text,
     format_number,
     json_text,
+    metrics_where,
     settling_band,
 )
 
@@ -111,7 +112,12 @@ def find_scenario_file(name: str) -> Path:
 
 def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
     """Find, read, override and validate a scenario; errors become :class:`CliError`."""
-    from .scenario import ScenarioError, apply_overrides, read_scenario_dict, scenario_from_dict
+    from .scenario import (
+        ScenarioError,
+        apply_overrides,
+        read_scenario_dict,
+        scenario_from_dict,
+    )
 
     path = find_scenario_file(name)
     assignments: dict[str, Any] = {}
@@ -200,9 +206,8 @@ def _print_summary(result: RunResult) -> None:
     if change is not None:  # and so does a second ground
         rows.append(("new ground", change.name(result.scenario.terrain), ""))
         rows.append(("new ground at", change.distance, "m"))
-    shown = ["final_speed", "distance", "max_slip", "controlled_max_slip", "final_slip",
-             "settling_time", "in_band_share", "slip_error_rms", "torque_rate_rms",
-             "rate_limited_share"] + (["stop_time", "stop_distance"] if "stop_time" in m else [])
+    # what the run gave (the stop only where there is one: a driving run has no stop keys)
+    shown = [name for name in metrics_where(outcome=True) if name in m]
     rows += [
         (METRIC_LABELS["slip_target"], m["slip_target"], "-"),
         # settling_time and in_band_share are taken in this band, which follows the target
@@ -358,9 +363,20 @@ def _say_written(path: Path) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     """``compare``: one scenario on every engine, then their comparison."""
     from .checks import comparison_names, comparison_values, evaluate
-    from .compare import COMPARISON_FILES, compare_runs, comparison_document, comparison_lines
-    from .runner import ENGINES, RUN_FILES, OutputError, prepare_output_dir, run_scenario, \
-        write_run
+    from .compare import (
+        COMPARISON_FILES,
+        compare_runs,
+        comparison_document,
+        comparison_lines,
+    )
+    from .runner import (
+        ENGINES,
+        RUN_FILES,
+        OutputError,
+        prepare_output_dir,
+        run_scenario,
+        write_run,
+    )
 
     scenario = load(args.scenario, args.set)
     _check_buildable(scenario, args.set)

@@ -20,6 +20,7 @@ from .results import (
     Announcer,
     atomic_write_text,
     json_text,
+    metrics_where,
     rms_and_max,
     settling_band,
 )
@@ -42,15 +43,11 @@ SERIES_DIFFERENCES: dict[str, str] = {
 #: The files :func:`compare_runs` writes.
 COMPARISON_FILES = ("comparison.json", "comparison.png")
 
-#: Metrics compared side by side.
-SIDE_BY_SIDE = ("final_speed", "distance", "stop_time", "stop_distance", "settling_time",
-                "in_band_share", "slip_error_rms", "torque_rate_rms", "rate_limited_share",
-                "max_slip", "controlled_max_slip", "final_slip")
-#: Metrics whose difference the terminal table gives in their own unit rather than in per cent:
-#: a settling time of 0.33 against 0.83 s reads as +0.51 s, not +155 %; slips are already
-#: ratios, and a final slip near zero would make its per cent meaningless.
-ABSOLUTE_DIFFERENCE = ("settling_time", "in_band_share", "slip_error_rms", "rate_limited_share",
-                       "max_slip", "controlled_max_slip", "final_slip")
+#: Metrics compared side by side: what the runs gave (``results.Metric.outcome``).
+SIDE_BY_SIDE = metrics_where(outcome=True)
+#: Metrics whose difference the terminal table gives in their own unit rather than in per cent
+#: (``results.Metric.absolute_difference``).
+ABSOLUTE_DIFFERENCE = metrics_where(absolute_difference=True)
 
 
 def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:

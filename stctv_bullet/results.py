@@ -79,32 +79,66 @@ PER_SIDE_COLUMN_UNITS: dict[str, str] = {
     "s_right": "m/s",
 }
 
-#: The summary metrics of a run, in the sweep CSV's column order, with their units.
-METRIC_UNITS: dict[str, str] = {
-    "final_speed": "m/s",
-    "distance": "m",
-    "max_slip": "-",
-    "controlled_max_slip": "-",
-    "final_slip": "-",
-    "slip_target": "-",
-    "settling_time": "s",
-    "in_band_share": "-",
-    "slip_error_rms": "-",
-    "torque_rate_rms": "N m/s",
-    "rate_limited_share": "-",
-    "stop_time": "s",
-    "stop_distance": "m",
-    "duration": "s",
+@dataclass(frozen=True)
+class Metric:
+    """What one summary metric of a run is, for every place that shows, checks or compares it.
+
+    A new metric is an entry of :data:`METRICS` and its value in :func:`summarize` and in the
+    batch's ``_Statistics`` (tests hold the three to the same names).
+    """
+
+    #: Its unit ("-" for a ratio or a share).
+    unit: str
+    #: Its name in the printed summary and in ``compare``'s table.
+    label: str
+    #: The rows it is taken over: "all" of the run's, "controlled" (those the law set),
+    #: "late" (those the law set from :data:`IN_BAND_START` on), or "braking" (a braking run's
+    #: stop: a driving run has none).
+    rows: str = "all"
+    #: A share of rows, from 0 to 1 (a check's bound above 1 is refused as a per cent).
+    share: bool = False
+    #: What the run gave (printed, compared side by side), not what the scenario set.
+    outcome: bool = True
+    #: ``compare``'s table gives its difference in its own unit, not in per cent: a settling
+    #: time of 0.33 against 0.83 s reads as +0.51 s, not +155 %; slips are already ratios, and
+    #: a final slip near zero would make its per cent meaningless.
+    absolute_difference: bool = False
+
+
+#: The summary metrics of a run, in the sweep CSV's and the printed summary's order.
+METRICS: dict[str, Metric] = {
+    "final_speed": Metric("m/s", "final speed"),
+    "distance": Metric("m", "distance"),
+    "max_slip": Metric("-", "max slip", absolute_difference=True),
+    "controlled_max_slip": Metric("-", "max slip, TC", rows="controlled",
+                                  absolute_difference=True),
+    "final_slip": Metric("-", "final slip", rows="controlled", absolute_difference=True),
+    "slip_target": Metric("-", "slip target", outcome=False),
+    "settling_time": Metric("s", "settling time", rows="controlled", absolute_difference=True),
+    "in_band_share": Metric("-", "in band, 1 s on", rows="late", share=True,
+                            absolute_difference=True),
+    "slip_error_rms": Metric("-", "slip error rms", rows="late", absolute_difference=True),
+    "torque_rate_rms": Metric("N m/s", "torque rate rms", rows="late"),
+    "rate_limited_share": Metric("-", "rate-limited", rows="late", share=True,
+                                 absolute_difference=True),
+    "stop_time": Metric("s", "stop time", rows="braking"),
+    "stop_distance": Metric("m", "stop distance", rows="braking"),
+    "duration": Metric("s", "duration", outcome=False),
 }
 
+#: The metrics with their units, in the sweep CSV's column order.
+METRIC_UNITS: dict[str, str] = {name: metric.unit for name, metric in METRICS.items()}
+
 #: How the printed summary and compare's table name the metrics (units: METRIC_UNITS).
-METRIC_LABELS = {"final_speed": "final speed", "distance": "distance", "max_slip": "max slip",
-                 "controlled_max_slip": "max slip, TC", "final_slip": "final slip",
-                 "slip_target": "slip target", "settling_time": "settling time",
-                 "in_band_share": "in band, 1 s on", "slip_error_rms": "slip error rms",
-                 "torque_rate_rms": "torque rate rms", "rate_limited_share": "rate-limited",
-                 "stop_time": "stop time", "stop_distance": "stop distance",
-                 "duration": "duration"}
+METRIC_LABELS: dict[str, str] = {name: metric.label for name, metric in METRICS.items()}
+
+
+def metrics_where(**fields: Any) -> tuple[str, ...]:
+    """The names of the metrics whose :class:`Metric` fields have the values given, in
+    :data:`METRICS`' order (``metrics_where(rows="braking")``)."""
+    return tuple(name for name, metric in METRICS.items()
+                 if all(getattr(metric, field) == value for field, value in fields.items()))
+
 
 #: Band around the slip target that counts as settled (-): the paper's target 0.2 with a
 #: tenth of it, 0.02, and never wider. A tenth of the target below that (:func:`settling_band`),

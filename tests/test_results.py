@@ -86,6 +86,29 @@ def test_a_failed_atomic_write_names_its_target_not_the_temporary_file(tmp_path)
     assert not target.parent.exists()
 
 
+def test_every_metric_a_run_gives_is_in_the_metric_table_and_the_other_way_round() -> None:
+    """A metric summarize() gives but the table does not name would be dropped from
+    summary.json and the sweep without a word; the table's kinds of rows are what the checks
+    refuse a metric by. The batch gives the same keys (tests/test_batch.py)."""
+    from conftest import analytic_run
+
+    from stctv_bullet.results import METRICS, metrics_where
+
+    braking = analytic_run("brake_frozen_snow", True)
+    driving = analytic_run("accel_frozen_snow", True)
+    run_keys = {"scenario", "engine", "status", "reason", "interrupted", "rows"}
+    assert set(braking.summary()) - run_keys == set(METRICS)
+    assert set(driving.summary()) - run_keys == set(METRICS) - set(metrics_where(rows="braking"))
+    assert {metric.rows for metric in METRICS.values()} <= {"all", "controlled", "late",
+                                                             "braking"}
+    labels = [metric.label for metric in METRICS.values()]
+    assert len(set(labels)) == len(labels)
+    # what a run without traction control has none of: exactly the controlled and late rows'
+    no_tc = analytic_run("accel_frozen_snow_no_tc", True).summary()
+    assert {name for name in METRICS if name in no_tc and no_tc[name] is None} == set(
+        metrics_where(rows="controlled") + metrics_where(rows="late"))
+
+
 def test_the_controlled_max_slip_leaves_out_the_drivers_rows() -> None:
     """An anti-lock stop: the controller holds the slip near -0.2 (deepest -0.22), then hands
     the brake back and the track locks (-1): max_slip is -1, controlled_max_slip -0.22."""
