@@ -833,6 +833,7 @@ class _Statistics:
         self.prev_va, self.prev_dist = nan.copy(), nan.copy()
         self.best_abs = np.full(lanes, -1.0)
         self.best_slip = nan.copy()
+        self.end_slip = nan.copy()  # the last row's (an ended run's frozen state repeats it)
         # The same over the controlled rows only (controlled_max_slip).
         self.held_best_abs = np.full(lanes, -1.0)
         self.held_best_slip = nan.copy()
@@ -879,6 +880,7 @@ class _Statistics:
         # keeping references is enough for the last and the previous row.
         self.prev_va, self.prev_dist = self.va, self.dist
         self.va, self.dist = va, dist
+        self.end_slip = slip
         # Largest |slip|, its first row (np.argmax in summarize). An ended run's frozen slip
         # repeats its last row's and cannot be larger: no mask needed.
         size = np.abs(slip)
@@ -961,6 +963,7 @@ class _Statistics:
             "final_speed": float(self.va[lane]),
             "distance": float(self.dist[lane]),
             "max_slip": float(self.best_slip[lane]),
+            "end_slip": float(self.end_slip[lane]),
             "slip_target": target,
             "settling_time": settling,
             "in_band_share": (int(self.late_inside[lane]) / late if late else None),

@@ -110,9 +110,10 @@ METRICS: dict[str, Metric] = {
     "final_speed": Metric("m/s", "final speed"),
     "distance": Metric("m", "distance"),
     "max_slip": Metric("-", "max slip", absolute_difference=True),
+    "end_slip": Metric("-", "slip at the end", absolute_difference=True),
     "controlled_max_slip": Metric("-", "max slip, TC", rows="controlled",
                                   absolute_difference=True),
-    "final_slip": Metric("-", "final slip", rows="controlled", absolute_difference=True),
+    "final_slip": Metric("-", "final slip, TC", rows="controlled", absolute_difference=True),
     "slip_target": Metric("-", "slip target", outcome=False),
     "settling_time": Metric("s", "settling time", rows="controlled", absolute_difference=True),
     "in_band_share": Metric("-", "in band, 1 s on", rows="late", share=True,
@@ -487,6 +488,10 @@ def summarize(
         "final_speed": float(va[-1]) if len(t) else None,
         "distance": float(dist[-1]) if len(t) else None,
         "max_slip": float(slip[np.argmax(np.abs(slip))]) if len(t) else None,
+        # The last row's, whoever set it: without traction control the slip the demand ends
+        # at (0.57 on the paper's uncontrolled start), braking the locked track after the
+        # hand-back; final_slip is the last row the controller set.
+        "end_slip": float(slip[-1]) if len(t) else None,
         "slip_target": slip_target,
     }
     mask = np.ones(len(t), dtype=bool) if controlled is None else controlled

@@ -228,8 +228,9 @@ def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, cap
     assert settling["difference"] == settling["bullet"] - settling["analytic"]
     row = next(line for line in printed.splitlines() if "settling time (s)" in line)
     assert row.rstrip().endswith(f"{settling['difference']:+.3g} s") and "%" not in row
-    for key, label in (("max_slip", "max slip (-)"), ("controlled_max_slip", "max slip, TC (-)"),
-                       ("final_slip", "final slip (-)")):
+    for key, label in (("max_slip", "max slip (-)"), ("end_slip", "slip at the end (-)"),
+                       ("controlled_max_slip", "max slip, TC (-)"),
+                       ("final_slip", "final slip, TC (-)")):
         row = next(line for line in printed.splitlines() if label in line)
         assert row.split()[-1] == f"{m['metrics'][key]['difference']:+.4f}"
     # ... and the difference split by the force it comes from, as in comparison.json.

@@ -104,7 +104,11 @@ def test_every_metric_a_run_gives_is_in_the_metric_table_and_the_other_way_round
     labels = [metric.label for metric in METRICS.values()]
     assert len(set(labels)) == len(labels)
     # what a run without traction control has none of: exactly the controlled and late rows'
-    no_tc = analytic_run("accel_frozen_snow_no_tc", True).summary()
+    uncontrolled = analytic_run("accel_frozen_snow_no_tc", True)
+    no_tc = uncontrolled.summary()
+    # ... but the slip it ends at, the last row's (README: 0.569)
+    assert no_tc["end_slip"] == uncontrolled.trajectory.column("slip")[-1]
+    assert round(no_tc["end_slip"], 3) == 0.569
     assert {name for name in METRICS if name in no_tc and no_tc[name] is None} == set(
         metrics_where(rows="controlled") + metrics_where(rows="late"))
 
