@@ -533,6 +533,7 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     """``terrain``: the traction-vs-slip curves of presets or scenarios' grounds: CSV, JSON, PNG."""
     from .plots import TerrainCurve, plot_terrain
     from .runner import OutputError, prepare_output_dir
+    from .terrain import has_traction_peak
     from .traction_curve import (
         curve_columns,
         curve_document,
@@ -583,11 +584,14 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     atomic_write_text(csv_path, "\n".join(lines) + "\n")
     atomic_write_text(json_path, json_text(document))
     print(f"wrote {png_path}\nwrote {csv_path}\nwrote {json_path}")
-    for entry in entries:
+    for entry, ground in zip(entries, grounds):
         if len(entries) > 1:
             print(f"{entry['label']}: columns {', '.join(entry['columns'])}")
         print(f"  peak slip {entry['peak_slip']:.4f}, H/W at peak {entry['peak_traction_ratio']:.4f}, "
               f"H/W at slip 1: {entry['traction_ratio_at_full_slip']:.4f}")
+        if not has_traction_peak(ground.vehicle, ground.terrain):
+            print("  no peak below slip 1: the traction rises all the way, so "
+                  "slip_target = \"peak\" is refused")
         # What the peak means on a slope: the steepest grade it climbs (terrain.steepest_grade).
         print(f"  steepest grade at the peak slip: {entry['steepest_grade_deg']:.1f} deg "
               f"at 1 m/s, {entry['steepest_grade_at_rest_deg']:.1f} deg with no resistance")

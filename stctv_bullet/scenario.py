@@ -58,6 +58,7 @@ from stctv_bullet.params import (
     VehicleParams,
 )
 from stctv_bullet.plants.analytic import substeps_at_rest
+from stctv_bullet.terrain import has_traction_peak
 
 __all__ = [
     "SCENARIO_DIR",
@@ -1158,6 +1159,18 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
     # Unified slip is positive when driving and negative when braking (PHYSICS section 1),
     # so a target of the other sign can never be reached.
     target, demand = controller.slip_target, scenario.driver.torque
+    # "peak" on a ground whose traction rises all the way would be a target of 1 (a locked
+    # brake, a spinning track), which the number itself is refused as.
+    if target == "peak" and controller.enabled and not has_traction_peak(scenario.vehicle,
+                                                                          scenario.terrain):
+        raise ScenarioError(
+            source,
+            f"'peak': with track_length = {scenario.vehicle.track_length:g} m and kw = "
+            f"{scenario.terrain.kw:g} m the traction rises all the way to slip 1, with no peak "
+            "to hold; allowed: a number strictly inside (-1, 1)",
+            "controller",
+            "slip_target",
+        )
     if not isinstance(target, str):
         if demand > 0 and not target > 0:
             raise ScenarioError(

@@ -1015,6 +1015,17 @@ def peak_slip(vehicle: VehicleParams, terrain: TerrainParams) -> float:
     return min(0.5 * (lo + hi) * terrain.kw / vehicle.track_length, 1.0)
 
 
+def has_traction_peak(vehicle: VehicleParams, terrain: TerrainParams) -> bool:
+    """Whether the uniform-pressure traction peaks at a slip below 1.
+
+    The peak's ``u* = i* L / Kw`` depends on Kr alone; a contact short against Kw
+    (``L / Kw`` below u*, as a 0.5 m track on frozen snow) has its traction rise all the way
+    to slip 1, and :func:`peak_slip` then gives 1: no slip for the controller to hold at the
+    peak. Scalars only.
+    """
+    return peak_slip(vehicle, terrain) < 1.0 - 1e-9
+
+
 def steepest_grade(vehicle: VehicleParams, terrain: TerrainParams, speed: float,
                    slip: float | None = None) -> float:
     """The steepest slope (deg) on which the traction at ``slip`` still outpulls the weight's

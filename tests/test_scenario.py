@@ -202,6 +202,36 @@ def test_slip_target_peak_and_driver_zero():
     assert s.controller.slip_target == -0.1
 
 
+@pytest.mark.parametrize("tables", [{"vehicle": {"track_length": 0.5}},
+                                    {"terrain": {"kw": 1.3}}])
+def test_a_peak_target_on_a_ground_with_no_peak_is_refused(tables: dict, tmp_path: Path,
+                                                           capsys) -> None:
+    """A contact short against Kw (L / Kw below the hump's u* = 2.13) has its traction rise
+    to slip 1: "peak" would resolve to 1, a target the number itself is refused as (it ran
+    as traction control off, at 0.99999999999996). A number still runs there, and the
+    terrain command says why "peak" cannot."""
+    from stctv_bullet.cli import main
+    from stctv_bullet.params import TERRAIN_PRESETS, VEHICLE_PRESETS
+    from stctv_bullet.terrain import has_traction_peak, peak_slip
+
+    flat = {**tables, "controller": {"slip_target": "peak"}}
+    with pytest.raises(ScenarioError, match="rises all the way to slip 1, with no peak to hold"):
+        scenario_from_dict(flat)
+    short = scenario_from_dict({**tables, "controller": {"slip_target": 0.2}})
+    assert not has_traction_peak(short.vehicle, short.terrain)
+    assert peak_slip(short.vehicle, short.terrain) > 1.0 - 1e-9
+    # off, the target is only shown: nothing to refuse
+    scenario_from_dict({**flat, "controller": {"slip_target": "peak", "enabled": False}})
+    # every preset ground under every preset vehicle has its peak inside
+    assert all(has_traction_peak(vehicle, terrain) for vehicle in VEHICLE_PRESETS.values()
+               for terrain in TERRAIN_PRESETS.values())
+    (key, fields), = tables.items()
+    (name, value), = fields.items()
+    assert main(["terrain", "accel_frozen_snow", "--set", f"{key}.{name}={value}",
+                 "--out", str(tmp_path / "t")]) == 0
+    assert "no peak below slip 1" in capsys.readouterr().out
+
+
 def test_scenario_is_frozen():
     s = load_scenario(SCENARIO_DIR / "accel_frozen_snow.toml")
     with pytest.raises(dataclasses.FrozenInstanceError):
