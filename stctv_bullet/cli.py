@@ -32,6 +32,7 @@ from .results import (
     metrics_where,
     settling_band,
 )
+from .scenario import ScenarioError
 
 DEFAULT_SCENARIO = "accel_frozen_snow"
 EXIT_BAD_INPUT = 2
@@ -113,8 +114,8 @@ def find_scenario_file(name: str) -> Path:
 def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
     """Find, read, override and validate a scenario; errors become :class:`CliError`."""
     from .scenario import (
-        ScenarioError,
         apply_overrides,
+        check_scenario,
         read_scenario_dict,
         scenario_from_dict,
     )
@@ -130,7 +131,11 @@ def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
         data = read_scenario_dict(path)
         if assignments:
             data = apply_overrides(data, assignments)
-        return scenario_from_dict(data, source=str(path))
+        scenario = scenario_from_dict(data, source=str(path))
+        # What the run will check again, before any folder is made: a preset's own numbers
+        # too, which the file's keys do not show.
+        check_scenario(scenario)
+        return scenario
     except ScenarioError as err:
         raise CliError(_blame_set(err, overrides)) from None
 
@@ -162,10 +167,10 @@ def _note_unread(keys: Sequence[str], runs: Sequence[Scenario]) -> None:
                   file=sys.stderr)
 
 
-def _blame_set(err: Exception, texts: Sequence[str]) -> str:
+def _blame_set(err: Exception, texts: Sequence[str], sweep: bool = False) -> str:
     """A scenario error's line, naming the ``--set`` argument (one of ``texts``, already
     parsed once) when that is where the bad value came from: the message names the file,
-    which does not hold it."""
+    which does not hold it. Off a ``sweep``, a value with commas is pointed to the sweep."""
     # The key's own --set first; else one of a key the problem also depends on.
     for key in (getattr(err, "key", None), *getattr(err, "related", ())):
         for text in texts:
@@ -173,7 +178,8 @@ def _blame_set(err: Exception, texts: Sequence[str]) -> str:
             if given == key:
                 # several values, as sweep takes them, are one string to run and compare
                 several = ("; several values are a sweep: stctv-bullet sweep ... --set "
-                           f"{text}" if "," in value and "the string" in str(err) else "")
+                           f"{text}" if "," in value and "the string" in str(err)
+                           and not sweep else "")
                 return f"{err} (from --set {text!r}){several}"  # !r: one line, whatever it holds
     return str(err)
 
@@ -252,6 +258,9 @@ def _output_file(out: str, example: str) -> Path:
     if path.is_dir():
         raise CliError(f"--out {path}: is a folder; give the file to write, "
                        f"e.g. {path / example}")
+    if out.endswith(("/", os.sep)):  # Path() drops the slash: "swd/" would write a file swd
+        raise CliError(f"--out {out}: ends with a slash, which names a folder; give the file "
+                       f"to write, e.g. {path / example}")
     return path
 
 
@@ -734,7 +743,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         settings, scenarios = sweep_scenarios(base, grid, source=str(path), engine=args.engine)
         prepare_output_dir(out.parent, [out.name, document.name])
     except (ScenarioError, OutputError) as err:
-        raise CliError(_blame_set(err, args.set)) from None
+        raise CliError(_blame_set(err, args.set, sweep=True)) from None
     _refuse_checks_no_run_can_have(checks, scenarios)
     _caution(scenarios, [args.engine])
     _note_unread(list(grid), scenarios)
@@ -890,9 +899,9 @@ def build_parser() -> argparse.ArgumentParser:
         "terrain", help="write the traction-vs-slip curves of terrain presets or scenarios' grounds")
     p_ter.add_argument(
         "grounds", nargs="*", metavar="GROUND",
-        help="a terrain preset (frozen_snow, the default, or snow_literature) or a scenario "
-             "(name or .toml path: its ground(s) under its vehicle, with its slip target); "
-             "several are drawn together")
+        help=f"a terrain preset ({', '.join(TERRAIN_PRESETS)}; frozen_snow the default) or a "
+             "scenario (name or .toml path: its ground(s) under its vehicle, with its slip "
+             "target); several are drawn together")
     p_ter.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                        help="override a key of the scenarios given, as on run "
                             "(e.g. terrain.kw=0.05)")
@@ -968,6 +977,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CliError as err:
         print(f"error: {err}", file=sys.stderr)
         return err.status
+    except ScenarioError as err:  # a check the commands do not make ahead of the run's own
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except WorkerProcessDied as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_DIVERGED

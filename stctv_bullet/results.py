@@ -50,7 +50,7 @@ COLUMN_DESCRIPTIONS: dict[str, str] = {
     "va_meas": "ground speed as the controller estimates it",
     "vt_meas": "track speed as the controller measures it (encoders)",
     "slip_meas": "slip ratio as the controller computes it",
-    "s": "sliding surface S = (slip_meas - i_d) max(va_meas, vt_meas, 0.1)",
+    "s": "sliding surface S = (slip_meas - i_d) max(|va_meas|, |vt_meas|, 0.1)",
     "phi": "boundary-layer thickness",
     "torque_cmd": "controller's torque command per sprocket (driver-bounded)",
     "torque": "torque applied per sprocket over the next control period (after the actuator)",

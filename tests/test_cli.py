@@ -396,6 +396,27 @@ def test_several_values_on_run_point_to_sweep(capsys) -> None:
         "... --set controller.lam=4,8")
 
 
+def test_an_empty_value_of_a_sweep_is_not_pointed_to_the_sweep(tmp_path: Path,
+                                                                capsys) -> None:
+    """Already on sweep, an empty value among several is named, not sent to sweep again."""
+    assert main(["sweep", "--set", "controller.lam=4,,8", "--out",
+                 str(tmp_path / "s.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.endswith(
+        "got the string '' (from --set 'controller.lam=4,,8')")
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_a_file_out_with_a_trailing_slash_is_refused(tmp_path: Path, capsys) -> None:
+    """``--out swd/`` names a folder: it wrote a file ``swd`` (and ``swd.json``)."""
+    out = f"{tmp_path / 'swd'}/"
+    assert main(["sweep", "--set", "controller.lam=4,8", "--out", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"error: --out {out}: ends with a slash, which names a folder; give the "
+                   f"file to write, e.g. {tmp_path / 'swd' / 'accel_frozen_snow_sweep.csv'}")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_setting_that_changes_nothing_gets_a_note(tmp_path: Path, capsys) -> None:
     """A sweep of a sensor's noise over ideal and realistic sensors: the ideal half of the
     rows cannot differ, and the note says so with the count; a run's law gains without
@@ -424,6 +445,23 @@ def test_a_run_that_rolls_back_ends_rolled_back_not_diverged(tmp_path: Path, cap
     assert "the vehicle rolled backwards" in err and err.endswith("trajectory so far kept")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "rolled_back" and summary["rows"] > 1
+
+
+def test_a_preset_out_of_range_stops_the_run_on_one_line(tmp_path: Path, monkeypatch,
+                                                         capsys) -> None:
+    """A preset's numbers are checked by the run's own check, not as the file loads: one out
+    of range (a new preset's mistake) is bad input on one line, not a traceback."""
+    from dataclasses import replace
+
+    from stctv_bullet import params
+
+    monkeypatch.setitem(params.TERRAIN_PRESETS, "wet_snow",
+                        replace(params.TERRAIN_PRESETS["frozen_snow"], c=-5.0))
+    assert main(["run", "--engine", "analytic", "--set", 'terrain.preset="wet_snow"',
+                 "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("error: ") and "[terrain] c: -5.0" in err
+    assert not (tmp_path / "r").exists()  # refused before the folder is made
 
 
 @pytest.mark.bullet

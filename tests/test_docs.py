@@ -65,6 +65,24 @@ def test_readme_names_every_column_of_the_sweep_table() -> None:
         list(METRIC_UNITS)
 
 
+def test_every_loop_column_has_its_description_and_its_readme_row() -> None:
+    """summary.json describes each column from COLUMN_DESCRIPTIONS (a loop column missing
+    there read "engine quantity"), and the README's column table gives each with its unit."""
+    from stctv_bullet.results import COLUMN_DESCRIPTIONS, COLUMN_UNITS, PER_SIDE_COLUMN_UNITS
+
+    units = {**COLUMN_UNITS, **PER_SIDE_COLUMN_UNITS}
+    assert set(COLUMN_DESCRIPTIONS) == set(units)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    table = readme[readme.index("## Trajectory columns"):]
+    table = table[:table.index("\n\n", table.index("| column |"))]
+    rows = {}
+    for line in table.splitlines()[4:]:
+        names, unit = line.split(" | ")[:2]
+        for name in re.findall(r"`(\w+)`", names):
+            rows[name] = unit
+    assert rows == units
+
+
 def test_the_readme_contents_link_every_section() -> None:
     """Each `## ` heading is in the contents line, each link there finds its heading (GitHub's
     anchors: lower case, punctuation dropped, spaces as hyphens)."""

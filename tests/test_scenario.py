@@ -764,6 +764,16 @@ def test_an_encoder_window_too_long_to_hold_is_refused(tmp_path) -> None:
     assert load_scenario(write(tmp_path, "[sensors]\nencoder_max_window = 10\n"))
 
 
+@pytest.mark.parametrize("table, preset",
+                         [("terrain", name) for name in sorted(params.TERRAIN_PRESETS)]
+                         + [("vehicle", name) for name in sorted(params.VEHICLE_PRESETS)])
+def test_every_preset_passes_the_checks_a_run_makes(table: str, preset: str) -> None:
+    """A scenario's file keys are checked as it loads; a preset's own numbers only by the
+    check every run makes. A preset out of range (a new one with c < 0) would stop every run
+    of it: it must pass here first."""
+    check_scenario(scenario_from_dict({table: {"preset": preset}}, "<test>"))
+
+
 @pytest.mark.parametrize("preset", sorted(params.TERRAIN_PRESETS))
 @pytest.mark.parametrize("dt", [0.01, 0.005, 0.001, 1e-5])
 def test_the_stiffness_limit_refuses_no_preset_at_any_allowed_step(preset: str, dt: float) -> None:
