@@ -68,7 +68,11 @@ def test_readme_names_every_column_of_the_sweep_table() -> None:
 def test_every_loop_column_has_its_description_and_its_readme_row() -> None:
     """summary.json describes each column from COLUMN_DESCRIPTIONS (a loop column missing
     there read "engine quantity"), and the README's column table gives each with its unit."""
-    from stctv_bullet.results import COLUMN_DESCRIPTIONS, COLUMN_UNITS, PER_SIDE_COLUMN_UNITS
+    from stctv_bullet.results import (
+        COLUMN_DESCRIPTIONS,
+        COLUMN_UNITS,
+        PER_SIDE_COLUMN_UNITS,
+    )
 
     units = {**COLUMN_UNITS, **PER_SIDE_COLUMN_UNITS}
     assert set(COLUMN_DESCRIPTIONS) == set(units)
