@@ -763,6 +763,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     write_sweep_csv(rows, out, args.engine, failed, scenario=str(name), source=path.name,
                     checks=[check.text for check in checks], grid=grid)
     print(f"wrote {out} ({len(rows)} runs on the {args.engine} engine)\nwrote {document}")
+    for line in sweep_table_lines(rows):
+        print(line)
 
     def settings_of(k: int) -> str:  # as the table writes them (TOML's true, exact floats)
         return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())
@@ -788,6 +790,40 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"column of {out}", file=sys.stderr)
         return EXIT_CHECK_FAILED
     return 0
+
+
+#: The metrics a sweep prints of each run (those some run has), and how many runs it prints:
+#: the CSV has every metric of every run.
+SWEEP_PRINTED = ("final_speed", "stop_distance", "settling_time", "in_band_share",
+                 "slip_error_rms", "torque_rate_rms", "rate_limited_share")
+SWEEP_PRINTED_RUNS = 20
+
+
+def sweep_table_lines(rows: Sequence[tuple[dict[str, Any], dict[str, Any]]]) -> list[str]:
+    """A sweep's runs as the terminal shows them: the swept settings, the status where a run
+    did not complete, and :data:`SWEEP_PRINTED` (4 significant digits, ``-`` for none), for
+    the first :data:`SWEEP_PRINTED_RUNS` runs; the metrics' labels and units head them."""
+    from .batch import cell_text
+
+    keys = list(rows[0][0]) if rows else []
+    metrics = [name for name in SWEEP_PRINTED if any(summary.get(name) is not None
+                                                      for _, summary in rows)]
+    statuses = any(summary["status"] not in FINISHED_STATUSES for _, summary in rows)
+    header = [*keys, *(["status"] if statuses else []),
+              *(METRIC_LABELS[name] for name in metrics)]
+    units = [""] * (len(header) - len(metrics)) + [METRIC_UNITS[name] for name in metrics]
+    table = [header, units]
+    for settings, summary in rows[:SWEEP_PRINTED_RUNS]:
+        values = [summary.get(name) for name in metrics]
+        table.append([*(cell_text(settings[key]) for key in keys),
+                      *([summary["status"]] if statuses else []),
+                      *("-" if value is None else f"{value:.4g}" for value in values)])
+    widths = [max(len(row[k]) for row in table) for k in range(len(header))]
+    lines = ["  " + "  ".join(cell.rjust(width) for cell, width in zip(row, widths))
+             for row in table]
+    if len(rows) > SWEEP_PRINTED_RUNS:
+        lines.append(f"  ... and {len(rows) - SWEEP_PRINTED_RUNS} more runs (the CSV has them all)")
+    return lines
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

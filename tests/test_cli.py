@@ -515,9 +515,42 @@ def test_sweep_default_out_is_named_after_the_scenario(tmp_path: Path, monkeypat
     assert main(["sweep", "accel_frozen_snow", "--set", "controller.lam=4,8",
                  "--set", "scenario.duration=0.2", "--workers", "1"]) == 0
     out = Path("results") / "accel_frozen_snow_sweep.csv"
-    assert capsys.readouterr().out == (f"wrote {out} (2 runs on the analytic engine)\n"
-                                       f"wrote {out.with_suffix('.json')}\n")
+    assert capsys.readouterr().out.startswith(f"wrote {out} (2 runs on the analytic engine)\n"
+                                              f"wrote {out.with_suffix('.json')}\n")
     assert (tmp_path / out).is_file()
+
+
+def test_a_sweep_prints_its_runs_as_the_csv_has_them(tmp_path: Path, capsys) -> None:
+    """The terminal table: the swept settings and the metrics some run has, to 4 digits of
+    the CSV's numbers, units under the labels; the first 20 runs of a longer sweep."""
+    import csv
+
+    from stctv_bullet.cli import SWEEP_PRINTED_RUNS
+
+    out = tmp_path / "s.csv"
+    seeds = ",".join(str(seed) for seed in range(1, 12))  # 22 runs
+    assert main(["sweep", "brake_frozen_snow", "--set", "controller.enabled=true,false",
+                 "--set", f"sensors.seed={seeds}", "--set", "scenario.duration=1.2",
+                 "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()[2:]
+    header, units, *table = lines
+    assert header.split()[:4] == ["controller.enabled", "sensors.seed", "scenario.duration",
+                                  "final"]
+    # a 1.2 s stop from 15 m/s has no stopping distance: the column is left out
+    assert "stop distance" not in header and "rate-limited" in header
+    assert units.split()[:2] == ["m/s", "s"]
+    assert len(table) == SWEEP_PRINTED_RUNS + 1 and table[-1] == (
+        f"  ... and {22 - SWEEP_PRINTED_RUNS} more runs (the CSV has them all)")
+    with out.open(newline="") as f:
+        written = list(csv.DictReader(f))
+    for line, row in zip(table[:-1], written):
+        cells = line.split()
+        assert cells[:3] == [row["controller.enabled"], row["sensors.seed"], "1.2"]
+        assert cells[3] == f"{float(row['final_speed']):.4g}"
+        if row["controller.enabled"] == "false":
+            assert cells[-1] == "-"  # no rows the controller set: no rate-limited share
+        else:
+            assert cells[-1] == f"{float(row['rate_limited_share']):.4g}"
 
 
 @pytest.mark.parametrize("scenario, out, words", [
