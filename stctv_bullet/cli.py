@@ -9,6 +9,7 @@ error is one line on stderr.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -477,6 +478,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
         if label in runs:
             label = f"{label} ({k + 1})"
         runs[label] = run.columns
+    if args.time is not None:
+        runs = _time_window(runs, args.time)
     try:
         prepare_output_dir(out.parent, [out.name])
     except OutputError as err:
@@ -486,6 +489,30 @@ def cmd_plot(args: argparse.Namespace) -> int:
     plot_comparison(runs, out, title, [run.slip_target for _, run in tables])
     print(f"wrote {out}")
     return 0
+
+
+def _time_window(runs: dict[str, dict[str, Any]], text: str) -> dict[str, dict[str, Any]]:
+    """The rows of each run within ``--time START:END`` (s; either end may be left out), so
+    that the axes fit the window: a start-up transient of 0.5 s is a tenth of a 5 s run."""
+    import numpy as np
+
+    start_text, colon, end_text = text.partition(":")
+    try:
+        start = float(start_text) if start_text.strip() else -math.inf
+        end = float(end_text) if end_text.strip() else math.inf
+    except ValueError:
+        start = end = math.nan
+    if not colon or math.isnan(start) or math.isnan(end) or not start < end:
+        raise CliError(f"--time {text!r}: expected START:END in s with START < END, either "
+                       "left out for the run's own (e.g. 0:0.5, 1:, :2)")
+    window = {}
+    for label, columns in runs.items():
+        inside = (columns["t"] >= start) & (columns["t"] <= end)
+        window[label] = {name: np.asarray(values)[inside] for name, values in columns.items()}
+    if not any(len(columns["t"]) for columns in window.values()):
+        last = max(float(columns["t"][-1]) for columns in runs.values() if len(columns["t"]))
+        raise CliError(f"--time {text!r}: no run has a row in it (the runs end by {last:g} s)")
+    return window
 
 
 def _expand_comparisons(runs: Sequence[str], labelled: bool) -> list[str]:
@@ -925,6 +952,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_plot.add_argument("--out", default="results/overlay.png",
                         help="PNG file (default results/overlay.png)")
     p_plot.add_argument("--title", help="figure title (default: the runs' labels)")
+    p_plot.add_argument("--time", metavar="START:END",
+                        help="draw the rows from START to END s only, the axes fitted to them "
+                             "(e.g. 0:0.5 for the start-up; either end may be left out)")
     p_plot.add_argument("--label", action="append", default=[], metavar="TEXT",
                         help="a run's label, once a run in their order (default: scenario "
                              "[engine], with the settings in which runs of one scenario and "

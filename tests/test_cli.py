@@ -857,6 +857,28 @@ def test_plot_overlays_written_runs_the_same_bytes_each_time(written_runs, tmp_p
     assert first.read_bytes() == second.read_bytes()
 
 
+def test_plot_draws_the_time_window_only(written_runs, tmp_path: Path, monkeypatch) -> None:
+    """``--time 0.2:0.5``: every run's rows from 0.2 to 0.5 s, every column cut alike, so
+    that the axes fit the window; an open end is the run's own."""
+    import stctv_bullet.plots
+
+    drawn = []
+    monkeypatch.setattr(stctv_bullet.plots, "plot_comparison",
+                        lambda runs, *args, **kwargs: drawn.append(runs))
+    tc, no_tc = written_runs
+    for window in ("0.2:0.5", ":0.5", "0.2:"):
+        assert main(["plot", str(tc), str(no_tc), "--time", window,
+                     "--out", str(tmp_path / "w.png")]) == 0
+    whole = read_csv(tc / "trajectory.csv")
+    for runs, (start, end) in zip(drawn, ((0.2, 0.5), (0.0, 0.5), (0.2, 1.0))):
+        for columns in runs.values():
+            inside = (whole["t"] >= start) & (whole["t"] <= end)
+            assert columns["t"][0] == pytest.approx(start) and columns["t"][-1] == pytest.approx(end)
+            assert all(len(values) == inside.sum() for values in columns.values())
+    np.testing.assert_array_equal(next(iter(drawn[0].values()))["va"],
+                                  whole["va"][(whole["t"] >= 0.2) & (whole["t"] <= 0.5)])
+
+
 def test_read_run_gives_the_written_columns_and_summary(written_runs) -> None:
     from stctv_bullet.results import read_run
 
@@ -1070,6 +1092,11 @@ def test_plot_of_a_sweep_table_says_what_it_is(tmp_path: Path, capsys) -> None:
     (["{run}"], ["again", "give each run once"]),
     (["{run}/"], ["again"]),
     (["{run}/trajectory.csv"], ["again"]),
+    (["--time", "0.5"], ["--time '0.5'", "START:END", "START < END"]),
+    (["--time", "0.5:0.2"], ["START < END"]),
+    (["--time", "a:"], ["START:END"]),
+    (["--time", "nan:1"], ["START:END"]),
+    (["--time", "7:9"], ["no run has a row in it", "the runs end by 1 s"]),
 ])
 def test_plot_bad_options_are_one_line(extra: list[str], words: list[str], written_runs,
                                        tmp_path: Path, capsys) -> None:
