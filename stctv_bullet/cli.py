@@ -90,8 +90,10 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def find_scenario_file(name: str) -> Path:
-    """The file of a scenario given by name or path (``scenario.find_scenario``).
+def find_scenario_file(name: str, note: bool = True) -> Path:
+    """The file of a scenario given by name or path (``scenario.find_scenario``); with
+    ``note``, a ``note:`` on stderr when a name finds a file of ``./scenarios/`` that hides
+    the shipped scenario of that name (the shipped one is what the README's numbers are of).
 
     Raises
     ------
@@ -99,10 +101,10 @@ def find_scenario_file(name: str) -> Path:
         Nothing of that name, or the path of a folder (said as such: "no such file" would be
         wrong).
     """
-    from .scenario import ScenarioError, find_scenario
+    from .scenario import SCENARIO_DIR, ScenarioError, find_scenario
 
     try:
-        return find_scenario(name)
+        path = find_scenario(name)
     except ScenarioError as err:
         # Only when the lookup fails: a folder in the working directory may share a
         # scenario's name.
@@ -110,6 +112,12 @@ def find_scenario_file(name: str) -> Path:
             raise CliError(f"{name}: is a folder, not a scenario file; give a scenario's .toml "
                            "file or its name (stctv-bullet list shows them)") from None
         raise CliError(str(err)) from None
+    shipped = SCENARIO_DIR / path.name
+    if note and not Path(name).is_file() and shipped.is_file() \
+            and path.resolve() != shipped.resolve():
+        print(f"note: {name} is {path}, which hides the shipped scenario of that name (give "
+              f"its path to run that one: {shipped})", file=sys.stderr)
+    return path
 
 
 def load(name: str, overrides: Sequence[str] = ()) -> Scenario:
@@ -581,7 +589,7 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     for name in names:
         if name not in TERRAIN_PRESETS:
             try:
-                find_scenario_file(name)
+                find_scenario_file(name, note=False)  # load() below says what it hides
             except CliError as err:
                 raise CliError(f"{name} is no terrain preset (allowed: "
                                f"{', '.join(TERRAIN_PRESETS)}), nor a scenario: {err}") from None

@@ -407,6 +407,28 @@ def test_an_empty_value_of_a_sweep_is_not_pointed_to_the_sweep(tmp_path: Path,
     assert not (tmp_path / "s.csv").exists()
 
 
+def test_a_local_scenario_that_hides_a_shipped_one_gets_a_note(tmp_path: Path, monkeypatch,
+                                                               capsys) -> None:
+    """./scenarios/accel_frozen_snow.toml holding a braking stop: the name runs it, as the
+    lookup says, with a note naming both files; its path, or a name nothing hides, gets none."""
+    from stctv_bullet.scenario import SCENARIO_DIR
+
+    (tmp_path / "scenarios").mkdir()
+    local = tmp_path / "scenarios" / "accel_frozen_snow.toml"
+    local.write_text((SCENARIO_DIR / "brake_frozen_snow.toml").read_text())
+    monkeypatch.chdir(tmp_path)
+    for given, noted in (("accel_frozen_snow", True), (str(local), False),
+                         ("brake_frozen_snow", False)):
+        assert main(["run", given, "--engine", "analytic", "--set", "scenario.duration=0.05",
+                     "--out", str(tmp_path / "r")]) == 0
+        notes = [line for line in capsys.readouterr().err.splitlines() if "hides" in line]
+        expected = (f"note: accel_frozen_snow is {local}, which hides the shipped scenario of "
+                    f"that name (give its path to run that one: {SCENARIO_DIR / local.name})")
+        assert notes == ([expected] if noted else [])
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["scenario"] == \
+        "brake_frozen_snow"
+
+
 def test_a_file_out_with_a_trailing_slash_is_refused(tmp_path: Path, capsys) -> None:
     """``--out swd/`` names a folder: it wrote a file ``swd`` (and ``swd.json``)."""
     out = f"{tmp_path / 'swd'}/"
