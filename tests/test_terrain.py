@@ -76,6 +76,20 @@ def test_reference_resistances() -> None:
     assert internal_resistance(0.0, VEHICLE.mass) == pytest.approx(2517.0, abs=0.5)
 
 
+@pytest.mark.parametrize("speed", [-3.0, 0.0, 0.05, 1.0, 13.8])
+def test_motion_resistance_is_its_parts(speed: float) -> None:
+    """PHYSICS section 2: R = (Rc + Rr(v)) tanh(v / 0.1) + Rd(v), each part by its own
+    function; the drag written out, 0.5 rho Cd A v |v| (13.8 m/s: 588 N)."""
+    from stctv_bullet.params import AIR_DENSITY
+    from stctv_bullet.terrain import aerodynamic_resistance
+
+    drag = 0.5 * AIR_DENSITY * VEHICLE.cd * VEHICLE.frontal_area * speed * abs(speed)
+    assert aerodynamic_resistance(speed, VEHICLE) == pytest.approx(drag, rel=1e-12, abs=0.0)
+    parts = ((compaction_resistance(W, VEHICLE, SNOW) + internal_resistance(speed, VEHICLE.mass))
+             * math.tanh(speed / 0.1) + aerodynamic_resistance(speed, VEHICLE))
+    assert motion_resistance(speed, VEHICLE, SNOW) == pytest.approx(parts, rel=1e-12, abs=1e-12)
+
+
 @pytest.mark.parametrize("pieces", [1, 2, 5, 37])
 @pytest.mark.parametrize("slip", [1e-7, 0.01, 0.2, 0.9, -0.2, -1.0])
 def test_equal_pieces_reproduce_closed_form(pieces: int, slip: float) -> None:
