@@ -11,7 +11,7 @@ import numpy as np
 
 from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
-from .params import Scenario
+from .params import Scenario, ground_name
 from .results import (
     FINISHED_STATUSES,
     IN_BAND_START,
@@ -208,6 +208,9 @@ def comparison_document(results: Mapping[str, RunResult]) -> dict[str, Any]:
     scenario = reference.scenario
     return {
         "scenario": scenario.name,
+        # the preset with what the file or --set changed (a compare of one scenario on
+        # another ground reads as that scenario otherwise)
+        "ground": ground_name(scenario.terrain, scenario.terrain_preset),
         "grade_deg": scenario.terrain.grade_deg,
         "terrain_change": terrain_change_document(scenario),
         "reference": reference.engine,
@@ -276,8 +279,9 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
     for name, m in document["comparisons"].items():
         other = name.removesuffix(f"_vs_{reference}")
         status = document["status"]
-        lines.append(f"{document['scenario']}: {reference} ({status[reference]}) and {other} "
-                     f"({status[other]}); difference: {other} against {reference}")
+        lines.append(f"{document['scenario']} on {document['ground']}: {reference} "
+                     f"({status[reference]}) and {other} ({status[other]}); difference: {other} "
+                     f"against {reference}")
         change = document.get("terrain_change")
         if change is not None:
             lines.append(f"  onto {change['name']} from {change['distance']:g} m (the "

@@ -65,8 +65,8 @@ def test_what_if_terrain_compares_both_engines() -> None:
         ratio = tractive_force(peak, vehicle.weight, vehicle, terrain) / vehicle.weight
         assert (f"{label}: c = {terrain.c:.0f} Pa, traction peak H/W = {ratio:.3f} "
                 f"at slip {peak:.3f}") in out
-    assert ("accel_half_cohesion: analytic (completed) and bullet (completed); difference: "
-            "bullet against analytic") in out
+    assert ("accel_half_cohesion on frozen_snow, half cohesion: analytic (completed) and bullet "
+            "(completed); difference: bullet against analytic") in out
     assert "final speed difference by the force it comes from (measured): load transfer" in out
 
 
