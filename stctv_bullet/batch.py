@@ -1254,9 +1254,11 @@ def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]
                     path: str | Path, engine: str = ENGINE,
                     checks_failed: Sequence[str] | None = None, *, scenario: str = "",
                     source: str = "", checks: Sequence[str] = (),
-                    grid: Mapping[str, Sequence[object]] | None = None) -> Path:
+                    grid: Mapping[str, Sequence[object]] | None = None,
+                    on_written: Callable[[Path], None] | None = None) -> Path:
     """Write :func:`sweep_csv_text` to ``path`` and :func:`sweep_document` beside it
-    (:func:`sweep_document_path`), each atomically; return the CSV's path.
+    (:func:`sweep_document_path`), each atomically; return the CSV's path. ``on_written`` is
+    called with each file once it is written (so that a stop between the two is told).
 
     Parameters
     ----------
@@ -1277,6 +1279,11 @@ def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]
         raise ValueError(f"{path}: a sweep's table is a CSV, beside which a .json says what it "
                          "is; give another suffix")
     atomic_write_text(path, sweep_csv_text(rows, checks_failed))
-    atomic_write_text(sweep_document_path(path),
+    if on_written is not None:
+        on_written(path)
+    document = sweep_document_path(path)
+    atomic_write_text(document,
                       json_text(sweep_document(rows, engine, scenario, source, checks, grid)))
+    if on_written is not None:
+        on_written(document)
     return path

@@ -28,6 +28,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .params import Scenario
 from .results import (
     FINISHED_STATUSES,
@@ -229,11 +231,29 @@ def why_no_value(check: Check, scenario: Scenario) -> str:
     if metric in CONTROLLED_ONLY and not scenario.controller.enabled:
         return (f"{scenario.name} runs without traction control, which gives no {metric} (it "
                 "is taken over the rows in which the controller set the torque)")
+    if metric in CONTROLLED_ONLY and scenario.driver.torque == 0.0:
+        return (f"{scenario.name}'s driver asks for no torque, which the controller cannot "
+                f"trim, so it sets no row and gives no {metric}")
     last_row = scenario.run.tick_time(scenario.run.ticks)  # a row a control period
     if metric in FROM_BAND_START and last_row < IN_BAND_START:
         return (f"{scenario.name}'s last row is at {last_row:.4g} s, which gives no {metric} "
                 f"(it is taken from {IN_BAND_START:g} s on)")
     return ""
+
+
+def why_no_value_in_run(result: CheckResult, controlled: np.ndarray, t: np.ndarray) -> str:
+    """Why a run's check got no value, where its rows say ("" otherwise): a metric of the
+    controlled rows (``controlled``, per row at times ``t``, s) of a run in which the law set
+    none of them, the driver's demand passing as it was."""
+    metric = result.check.name
+    if result.value is not None or metric not in CONTROLLED_ONLY:
+        return ""
+    rows = controlled & (t >= IN_BAND_START) if metric in FROM_BAND_START else controlled
+    if rows.any():
+        return ""
+    span = f" from {IN_BAND_START:g} s on" if metric in FROM_BAND_START else ""
+    return (f"{metric} has no value: the controller set none of the rows{span} (where the law "
+            "asks for at least the driver's torque, the demand passes as it is)")
 
 
 def run_names() -> dict[str, str]:

@@ -9,6 +9,7 @@ error is one line on stderr.
 from __future__ import annotations
 
 import argparse
+import filecmp
 import math
 import os
 import signal
@@ -113,8 +114,11 @@ def find_scenario_file(name: str, note: bool = True) -> Path:
                            "file or its name (stctv-bullet list shows them)") from None
         raise CliError(str(err)) from None
     shipped = SCENARIO_DIR / path.name
+    # A copy of the shipped file (the checkout's scenarios beside an installed package) hides
+    # nothing.
     if note and not Path(name).is_file() and shipped.is_file() \
-            and path.resolve() != shipped.resolve():
+            and path.resolve() != shipped.resolve() \
+            and not filecmp.cmp(path, shipped, shallow=False):
         print(f"note: {name} is {path}, which hides the shipped scenario of that name (give "
               f"its path to run that one: {shipped})", file=sys.stderr)
     return path
@@ -330,7 +334,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise
     _print_summary(result)
     _print_checks(outcome)
+    _explain_no_values(outcome, result)
     return _exit_status(result) or _checks_status(outcome)
+
+
+def _explain_no_values(outcome: Sequence[Any], result: RunResult) -> None:
+    """A ``note:`` for each check that got no value where the run's rows say why."""
+    from .checks import why_no_value_in_run
+
+    t = result.trajectory.column("t")
+    for check in outcome:
+        reason = why_no_value_in_run(check, result.controlled, t)
+        if reason:
+            print(f"note: {reason}", file=sys.stderr)
 
 
 def _read_checks(texts: Sequence[str], units: dict[str, str],
@@ -517,9 +533,10 @@ def _time_window(runs: dict[str, dict[str, Any]], text: str) -> dict[str, dict[s
     for label, columns in runs.items():
         inside = (columns["t"] >= start) & (columns["t"] <= end)
         window[label] = {name: np.asarray(values)[inside] for name, values in columns.items()}
-    if not any(len(columns["t"]) for columns in window.values()):
+    if not any(len(columns["t"]) >= 2 for columns in window.values()):  # a line to draw
         last = max(float(columns["t"][-1]) for columns in runs.values() if len(columns["t"]))
-        raise CliError(f"--time {text!r}: no run has a row in it (the runs end by {last:g} s)")
+        raise CliError(f"--time {text!r}: no run has two rows in it (the runs end by "
+                       f"{last:g} s)")
     return window
 
 
@@ -625,9 +642,11 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     plot_terrain(curves, png_path, _terrain_title(grounds))
     lines = [",".join(columns)]
     lines += [",".join(format_number(value) for value in row) for row in zip(*columns.values())]
+    _say_written(png_path)
     atomic_write_text(csv_path, "\n".join(lines) + "\n")
+    _say_written(csv_path)
     atomic_write_text(json_path, json_text(document))
-    print(f"wrote {png_path}\nwrote {csv_path}\nwrote {json_path}")
+    _say_written(json_path)
     for entry, ground in zip(entries, grounds):
         if len(entries) > 1:
             print(f"{entry['label']}: columns {', '.join(entry['columns'])}")
@@ -795,9 +814,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     failed = [failed_checks(summary, checks) for _, summary in rows] if checks else None
+    def say_written(written: Path) -> None:
+        runs = f" ({len(rows)} runs on the {args.engine} engine)" if written == out else ""
+        print(f"wrote {written}{runs}", flush=True)
+
     write_sweep_csv(rows, out, args.engine, failed, scenario=str(name), source=path.name,
-                    checks=[check.text for check in checks], grid=grid)
-    print(f"wrote {out} ({len(rows)} runs on the {args.engine} engine)\nwrote {document}")
+                    checks=[check.text for check in checks], grid=grid, on_written=say_written)
     for line in sweep_table_lines(rows):
         print(line)
 

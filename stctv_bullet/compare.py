@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from .controller import law_on_rows
 from .load_transfer import traction_with_load_transfer
 from .loop import RunResult
 from .params import Scenario, ground_name
@@ -63,7 +64,8 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         difference after :data:`SLIP_COMPARISON_START`, and the summary metrics side by side with
         their ``difference`` (other minus reference, in the metric's unit) and
         ``relative_diff`` (that over ``|reference|``; None at a zero reference and for the final
-        speed of two runs that both stopped or both rolled back).
+        speed of two runs that both stopped or both rolled back); a run that did not finish
+        (rolled back) has its metrics beside the other's with no difference.
     """
     a = reference.trajectory.as_dict()
     b = other.trajectory.as_dict()
@@ -78,10 +80,13 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
     out["slip_mean_abs_diff_after_1s_all_rows"] = float(np.mean(slip_diff[late])) if late.any() \
         else None
     # Where traction control runs on both engines, its slip is compared over the rows where
-    # both controllers set the torque: near standstill a braking driver's demand passes
-    # through and locks the track, at a time that follows the stopping distance, not the control.
+    # the law is on in both: near standstill a braking driver's demand passes through and
+    # locks the track, at a time that follows the stopping distance, not the control. (Rows
+    # where the law was on and left the demand as it was, at part throttle, stay: both
+    # engines had the same torque to answer.)
     if reference.scenario.controller.enabled:
-        late &= reference.controlled[:n] & other.controlled[:n]
+        late &= law_on_rows(reference.scenario, a["va_meas"][:n]) & law_on_rows(
+            other.scenario, b["va_meas"][:n])
     out["slip_mean_abs_diff_after_1s"] = float(np.mean(slip_diff[late])) if late.any() else None
     ma, mb = reference.summary(), other.summary()
     # A stopped run's final speed is whatever it was on the row below the stop speed, a
@@ -89,13 +94,16 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
     # of (the stopping distance and time, or the times the runs end, carry the result).
     stopped = reference.status == other.status and reference.status in ("stopped",
                                                                          "rolled_back")
+    # A run cut short has its metrics over its own span: side by side, but no difference to
+    # the other's (the series above are compared over the rows both have).
+    finished = reference.status in FINISHED_STATUSES and other.status in FINISHED_STATUSES
     side: dict[str, Any] = {}
     for key in SIDE_BY_SIDE:
         if key not in ma and key not in mb:
             continue
         va, vb = ma.get(key), mb.get(key)
         rel = difference = None
-        if isinstance(va, float) and isinstance(vb, float) and math.isfinite(va) \
+        if finished and isinstance(va, float) and isinstance(vb, float) and math.isfinite(va) \
                 and math.isfinite(vb):
             difference = vb - va
             if va != 0.0 and not (stopped and key == "final_speed"):
@@ -103,7 +111,7 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         side[key] = {reference.engine: va, other.engine: vb, "difference": difference,
                      "relative_diff": rel}
     out["metrics"] = side
-    if "bullet" in (reference.engine, other.engine):
+    if "bullet" in (reference.engine, other.engine) and finished:
         out["load_transfer_estimate"] = load_transfer_estimate(reference)
     breakdown = difference_breakdown(reference, other, (ma, mb))
     if breakdown is not None:

@@ -190,13 +190,27 @@ def control_torque(est: Estimate, phi: Number, law: ControlLaw) -> tuple[Number,
 
 
 def traction_control_active(va: Number, law: ControlLaw) -> Any:
-    """Whether the controller, rather than the driver, sets the torque (bool, per run).
+    """Whether the law is on (bool, per run): it may then trim the driver's demand, and
+    whether it did is :func:`law_sets_torque`.
 
-    Off when disabled, and in braking below ``brake_release_speed`` of estimated ground speed.
+    Off when disabled, and in braking below ``brake_release_speed`` of estimated ground speed
+    (:func:`law_on_rows` says the same of a written run's rows).
     """
     if law.always_active:
         return True
     return law.enabled & (va >= law.release_speed)
+
+
+def law_on_rows(scenario: Scenario, va_meas: np.ndarray) -> np.ndarray:
+    """The rows of a run in which the law was on (:func:`traction_control_active`), from its
+    estimated ground speed (the ``va_meas`` column): all of them in drive with the controller
+    on, in braking those above ``brake_release_speed``, none with the controller off."""
+    controller = scenario.controller
+    if not controller.enabled:
+        return np.zeros(len(va_meas), dtype=bool)
+    if not scenario.braking:
+        return np.ones(len(va_meas), dtype=bool)
+    return np.asarray(va_meas) >= controller.brake_release_speed
 
 
 def law_sets_torque(command: Number, law: ControlLaw, active: Any) -> Any:

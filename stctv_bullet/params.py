@@ -400,7 +400,8 @@ class DriverParams:
 
 
 #: Estimates of the tractive force H the controller can use (:attr:`ControllerParams.estimator`;
-#: each is a case of ``estimators.estimate_state``, which the batch shares).
+#: each has its function in ``estimators.ESTIMATE_FUNCTIONS``, which single runs and the batch
+#: share).
 ESTIMATORS = ("acceleration", "model")
 #: Pressure models of the PyBullet plant's track contact (:attr:`BulletParams.contact_pressure`).
 CONTACT_PRESSURES = ("wheel_loads", "uniform")

@@ -474,8 +474,10 @@ def summarize(
     braking : bool
         Whether the run brakes (adds the stopping time and distance).
     controlled : ndarray of bool, optional
-        Rows in which the traction controller was active; the settling time is measured over
-        them (a braking run hands the brake back to the driver near standstill).
+        Rows in which the traction controller set the torque (the law trimmed the driver's
+        demand: not a braking run's hand-back near standstill, nor a row where the demand
+        passed as it was); the settling time and the metrics of the controlled rows are taken
+        over them.
     period : float, optional
         Control period (s), for ``torque_rate_rms`` (None without it).
     torque_step_max : float, optional
@@ -489,8 +491,9 @@ def summarize(
         "distance": float(dist[-1]) if len(t) else None,
         "max_slip": float(slip[np.argmax(np.abs(slip))]) if len(t) else None,
         # The last row's, whoever set it: without traction control the slip the demand ends
-        # at (0.57 on the paper's uncontrolled start), braking the locked track after the
-        # hand-back; final_slip is the last row the controller set.
+        # at (0.57 on the paper's uncontrolled start); final_slip is the last row the
+        # controller set. A stop's last row is below 0.05 m/s, where the slip is referred to
+        # 0.1 m/s: a locked track reads -va / 0.1 there (-0.49), not -1.
         "end_slip": float(slip[-1]) if len(t) else None,
         "slip_target": slip_target,
     }

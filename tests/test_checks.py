@@ -130,6 +130,27 @@ def test_every_name_of_a_comparison_has_its_number_in_the_document() -> None:
     assert series and series <= set(names)
 
 
+def test_a_check_of_rows_the_driver_set_fails_with_its_reason(tmp_path: Path, capsys) -> None:
+    """Under a light brake the demand passes on every row from 1 s on: the in-band share has
+    no value, its check fails (exit 4), and a note says why; a demand of 0, which the law can
+    never trim, is refused before the run."""
+    out = tmp_path / "light"
+    assert main(["run", "brake_frozen_snow", "--engine", "analytic", "--out", str(out),
+                 "--set", "driver.torque=-2000.0", "--set", "scenario.duration=2.0",
+                 "--check", "in_band_share>=0.9", "--check", "final_speed>=0"]) == \
+        EXIT_CHECK_FAILED
+    err = capsys.readouterr().err.splitlines()
+    assert ("note: in_band_share has no value: the controller set none of the rows from 1 s "
+            "on (where the law asks for at least the driver's torque, the demand passes as it "
+            "is)") in err
+    assert err[-1] == "error: 1 of 2 checks failed: in_band_share>=0.9"
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--out",
+                 str(tmp_path / "zero"), "--set", "driver.torque=0.0",
+                 "--check", "settling_time<=1"]) == 2
+    assert "asks for no torque, which the controller cannot trim" in capsys.readouterr().err
+    assert not (tmp_path / "zero").exists()
+
+
 def test_run_exits_4_on_a_failed_check_with_every_file_written(tmp_path: Path, capsys) -> None:
     out = tmp_path / "r"
     status = main(["run", "--engine", "analytic", "--out", str(out), "--set",

@@ -427,6 +427,11 @@ def test_a_local_scenario_that_hides_a_shipped_one_gets_a_note(tmp_path: Path, m
         assert notes == ([expected] if noted else [])
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["scenario"] == \
         "brake_frozen_snow"
+    # a copy of the shipped file (a checkout beside an installed package) hides nothing
+    local.write_bytes((SCENARIO_DIR / local.name).read_bytes())
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--set",
+                 "scenario.duration=0.05", "--out", str(tmp_path / "r")]) == 0
+    assert "hides" not in capsys.readouterr().err
 
 
 def test_a_file_out_with_a_trailing_slash_is_refused(tmp_path: Path, capsys) -> None:
@@ -503,8 +508,10 @@ def test_compare_runs_both_engines_when_one_rolls_back(tmp_path: Path, capsys) -
     rows = {engine: json.loads((out / engine / "summary.json").read_text())["rows"]
             for engine in ("analytic", "bullet")}
     assert comparison["rows_compared"] == min(rows.values()) > 1
-    # both ended on the row past the rollback speed: no relative difference to speak of
-    assert comparison["metrics"]["final_speed"]["relative_diff"] is None
+    # each run's metrics are over its own span: side by side, no difference, no estimate
+    assert all(side["difference"] is None and side["relative_diff"] is None
+               for side in comparison["metrics"].values())
+    assert "load_transfer_estimate" not in comparison and "difference_breakdown" not in comparison
     assert (out / "comparison.png").is_file()
 
 
@@ -1118,7 +1125,8 @@ def test_plot_of_a_sweep_table_says_what_it_is(tmp_path: Path, capsys) -> None:
     (["--time", "0.5:0.2"], ["START < END"]),
     (["--time", "a:"], ["START:END"]),
     (["--time", "nan:1"], ["START:END"]),
-    (["--time", "7:9"], ["no run has a row in it", "the runs end by 1 s"]),
+    (["--time", "7:9"], ["no run has two rows in it", "the runs end by 1 s"]),
+    (["--time", "0.5:0.5005"], ["no run has two rows in it"]),
 ])
 def test_plot_bad_options_are_one_line(extra: list[str], words: list[str], written_runs,
                                        tmp_path: Path, capsys) -> None:

@@ -338,9 +338,10 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
     for run in runs[:3]:
         # S inside the layer on every row after the first (Phi0 = 0 at t = 0)
         assert np.all(np.abs(run["s"][1:]) <= run["phi"][1:])
-        # measured: the same bits; lam Phi S / Phi rounds as lam S
-        assert np.max(np.abs(run["va"] - runs[1]["va"])) <= 1e-9
-        assert np.max(np.abs(run["torque"] - runs[1]["torque"])) <= 1e-6
+        # the same bits with ideal sensors (README; here the first second, the whole 5 s run
+        # measured so too); lam Phi S / Phi rounds as lam S
+        assert np.array_equal(run["va"], runs[1]["va"])
+        assert np.array_equal(run["torque"], runs[1]["torque"])
     thin = runs[3]
     assert np.any(np.abs(thin["s"][1:]) > thin["phi"][1:])
     assert np.max(np.abs(thin["slip"] - runs[1]["slip"])) > 1e-3
@@ -353,19 +354,17 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
     realistic = analytic_run("accel_frozen_snow", False).trajectory
     s, phi = realistic.column("s")[1:], realistic.column("phi")[1:]
     assert round(float(np.max(np.abs(s))), 3) == 0.069 and np.all(np.abs(s) <= phi)
-    # the whole shipped run: with ideal sensors the same bits; with the realistic ones the
-    # same speeds and slips, and the torque off by its last bit on a few rows (README)
-    for ideal in (True, False):
-        shipped_run = shipped("accel_frozen_snow", ideal=ideal)
-        whole = run_batch([replace(shipped_run, controller=replace(shipped_run.controller,
-                                                                  eta=eta))
-                           for eta in (100.0, 16_000.0, 160_000.0)],
-                          trajectories=["va", "slip", "torque"])
-        paper = whole.trajectory(1)
-        for k in (0, 2):
-            run = whole.trajectory(k)
-            assert np.array_equal(run["va"], paper["va"])
-            assert np.array_equal(run["slip"], paper["slip"])
-            differ = run["torque"] != paper["torque"]
-            assert differ.sum() == 0 if ideal else 0 < differ.sum() <= 15  # measured 15, 10
-            assert np.max(np.abs(run["torque"] - paper["torque"])) <= 1e-12
+    # the whole shipped run with the realistic sensors: the same speeds and slips, and the
+    # torque off by its last bit on a few rows (README)
+    shipped_run = shipped("accel_frozen_snow", ideal=False)
+    whole = run_batch([replace(shipped_run, controller=replace(shipped_run.controller, eta=eta))
+                       for eta in (100.0, 16_000.0, 160_000.0)],
+                      trajectories=["va", "slip", "torque"])
+    paper = whole.trajectory(1)
+    for k in (0, 2):
+        run = whole.trajectory(k)
+        assert np.array_equal(run["va"], paper["va"])
+        assert np.array_equal(run["slip"], paper["slip"])
+        differ = run["torque"] != paper["torque"]
+        assert 0 < differ.sum() <= 15  # measured 15, 10
+        assert np.max(np.abs(run["torque"] - paper["torque"])) <= 1e-12

@@ -94,6 +94,34 @@ def test_a_signal_while_the_files_are_written_names_what_was_written(
         read_csv(out / "trajectory.csv")["t"])
 
 
+@pytest.mark.parametrize("command", [["terrain"], ["sweep", "--set", "controller.lam=4,8",
+                                                  "--set", "scenario.duration=0.05"]])
+def test_a_signal_between_two_files_leaves_the_wrote_lines_true(command: list[str],
+                                                                tmp_path: Path, monkeypatch,
+                                                                capsys) -> None:
+    """terrain and sweep say each file as it lands: a stop before the JSON leaves the files
+    the wrote lines name, and only those."""
+    import stctv_bullet.batch
+
+    real = cli.atomic_write_text
+
+    def stop_at_json(path, text):
+        if str(path).endswith(".json"):
+            raise cli.RunInterrupted(signal.SIGTERM)
+        return real(path, text)
+
+    monkeypatch.setattr(cli, "atomic_write_text", stop_at_json)
+    monkeypatch.setattr(stctv_bullet.batch, "atomic_write_text", stop_at_json)
+    out = tmp_path / ("t" if command[0] == "terrain" else "s.csv")
+    assert cli.main([*command, "--out", str(out)]) == 128 + signal.SIGTERM
+    captured = capsys.readouterr()
+    wrote = sorted(Path(line.removeprefix("wrote ").split(" (")[0]).name
+                   for line in captured.out.splitlines() if line.startswith("wrote "))
+    folder = out if command[0] == "terrain" else tmp_path
+    assert wrote == sorted(path.name for path in folder.iterdir()) and wrote
+    assert not any(name.endswith(".json") for name in wrote)
+
+
 def _children(pid: int) -> list[int]:
     """Live child processes of ``pid`` (Linux /proc)."""
     path = Path(f"/proc/{pid}/task/{pid}/children")
