@@ -257,6 +257,31 @@ def test_runs_on_different_control_ticks_are_not_joined() -> None:
         compare_metrics(fast, slow)
 
 
+def test_part_throttle_slip_is_compared_over_the_rows_the_law_is_on() -> None:
+    """At 3 000 N m the demand passes on almost every row (the driver's rows, tc_active 0),
+    but the law is on: both engines answer the same torque, and their slip is compared over
+    those rows; a braking run's hand-back below 0.5 m/s stays out."""
+    from stctv_bullet.controller import law_on_rows
+
+    scenario = replace(shipped("accel_frozen_snow", True),
+                       driver=replace(shipped("accel_frozen_snow", True).driver, torque=3000.0),
+                       run=replace(shipped("accel_frozen_snow", True).run, duration=2.0))
+    reference = run_scenario(scenario, "analytic")
+    other = replace(run_scenario(replace(scenario, sensors=replace(scenario.sensors,
+                                                                    ideal=False)), "analytic"),
+                    engine="bullet")
+    assert reference.controlled.mean() < 0.01
+    comparison = compare_metrics(reference, other)
+    late = reference.trajectory.column("t") >= 1.0
+    expected = np.mean(np.abs(other.trajectory.column("slip") - reference.trajectory.column(
+        "slip"))[late])
+    assert comparison["slip_mean_abs_diff_after_1s"] == pytest.approx(expected, rel=1e-12)
+    brake = analytic_run("brake_frozen_snow", True)
+    on = law_on_rows(brake.scenario, brake.trajectory.column("va_meas"))
+    assert np.array_equal(on, brake.controlled)  # the shipped stop: the law sets every row on
+    assert not on[-1] and on[0]
+
+
 def test_a_stopped_runs_final_speed_has_no_relative_difference() -> None:
     """Below the stop speed a braking run's last speed is only where the row fell: its stopping
     distance and time carry the comparison."""
