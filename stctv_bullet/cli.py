@@ -767,7 +767,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         write_sweep_csv,
     )
     from .checks import failed_checks, run_names
-    from .runner import OutputError, prepare_output_dir, progress_bar
+    from .runner import (
+        RUN_FILES,
+        OutputError,
+        prepare_output_dir,
+        progress_bar,
+        run_scenario,
+        write_run,
+    )
     from .scenario import ScenarioError, plain_name, read_scenario_dict, scenario_entry
 
     if not args.set:
@@ -795,7 +802,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                            f"it is; give e.g. {out.with_suffix('.csv')}")
         # Every combination is validated before the folder is made: bad input writes nothing.
         settings, scenarios = sweep_scenarios(base, grid, source=str(path), engine=args.engine)
+        kept = _kept_run_folders(args.keep_runs, len(scenarios)) if args.keep_runs else []
         prepare_output_dir(out.parent, [out.name, document.name])
+        if kept:
+            prepare_output_dir(Path(args.keep_runs),
+                               [f"{folder.name}/{file}" for folder in kept for file in RUN_FILES])
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set, sweep=True)) from None
     _refuse_checks_no_run_can_have(checks, scenarios)
@@ -826,6 +837,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     def settings_of(k: int) -> str:  # as the table writes them (TOML's true, exact floats)
         return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())
 
+    for k, folder in enumerate(kept):  # each run again alone: the same bits as its row
+        write_run(run_scenario(scenarios[k], args.engine), folder)
+        print(f"wrote {folder} ({settings_of(k)})", flush=True)
+
     unfinished = [k for k, (_, summary) in enumerate(rows)
                   if summary["status"] in CUT_SHORT_STATUSES]
     if unfinished:  # their rows are numbers of runs cut short: say so where it is seen
@@ -847,6 +862,32 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"column of {out}", file=sys.stderr)
         return EXIT_CHECK_FAILED
     return 0
+
+
+#: Most runs ``sweep --keep-runs`` writes a folder of (each is run again alone, ~1 s on the
+#: analytic engine with its CSV and figure): a grid to look at run by run, not a batch.
+MAX_KEPT_RUNS = 50
+
+
+def _kept_run_folders(folder: str, count: int) -> list[Path]:
+    """The folders ``sweep --keep-runs`` writes the runs into, one a run in the table's
+    order, numbered from 1 to the same width (``001``, ``002``, ...).
+
+    Raises
+    ------
+    CliError
+        More than :data:`MAX_KEPT_RUNS` runs, or a folder that holds something already (its
+        runs would mix with another sweep's).
+    """
+    path = Path(folder)
+    if count > MAX_KEPT_RUNS:
+        raise CliError(f"--keep-runs: the sweep has {count} runs, and at most {MAX_KEPT_RUNS} "
+                       "are kept (each is run again alone); the CSV has them all")
+    if path.is_dir() and any(path.iterdir()):
+        raise CliError(f"--keep-runs {folder}: the folder holds files already, with which the "
+                       "runs would mix; give a new or an empty folder")
+    width = len(str(count))
+    return [path / f"{k:0{width}d}" for k in range(1, count + 1)]
 
 
 #: The metrics a sweep prints of each run (those some run has), and how many runs it prints:
@@ -1017,6 +1058,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_sweep.add_argument("--engine", choices=ENGINES, default="analytic",
                          help="analytic (default): all parameter sets integrated together; "
                               "bullet: one PyBullet run each, [bullet] keys sweepable")
+    p_sweep.add_argument("--keep-runs", metavar="DIR",
+                         help="also write each run's results folder (trajectory.csv, "
+                              "summary.json, scenario.toml, plot.png) into DIR/001, DIR/002, "
+                              f"... (at most {MAX_KEPT_RUNS} runs; each is run again alone, "
+                              "the same bits as its row), for plot DIR/*")
     p_sweep.add_argument("--workers", type=int, default=None,
                          help="processes to share the runs among (default: the CPUs this "
                               "process may use; analytic: 1000 runs a process at least)")

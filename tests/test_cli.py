@@ -538,6 +538,41 @@ def test_a_sweep_table_named_json_is_refused(tmp_path: Path, capsys) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_sweep_keeps_each_runs_folder_on_request(tmp_path: Path, capsys) -> None:
+    """--keep-runs writes DIR/1, DIR/2, ...: each the run's own results folder, whose metrics
+    are its table row's (the same bits: the batch is single runs') and whose scenario.toml
+    runs it again, byte for byte; a folder in use or a grid past 50 runs is refused first."""
+    import csv
+
+    from stctv_bullet.cli import MAX_KEPT_RUNS
+
+    kept = tmp_path / "runs"
+    assert main(["sweep", "--set", "controller.lam=4,16", "--set", "scenario.duration=0.3",
+                 "--out", str(tmp_path / "s.csv"), "--keep-runs", str(kept)]) == 0
+    out = capsys.readouterr().out
+    assert f"wrote {kept / '1'} (controller.lam=4, scenario.duration=0.3)" in out
+    assert sorted(path.name for path in kept.iterdir()) == ["1", "2"]
+    with (tmp_path / "s.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row, folder in zip(rows, ("1", "2")):
+        summary = json.loads((kept / folder / "summary.json").read_text())
+        for name in ("final_speed", "distance", "end_slip", "controlled_max_slip"):
+            assert float(row[name]) == summary["metrics"][name], name
+    assert main(["run", str(kept / "2" / "scenario.toml"), "--engine", "analytic",
+                 "--out", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again" / "trajectory.csv").read_bytes() == (
+        kept / "2" / "trajectory.csv").read_bytes()
+    capsys.readouterr()
+    assert main(["sweep", "--set", "controller.lam=4,16", "--out", str(tmp_path / "t.csv"),
+                 "--keep-runs", str(kept)]) == 2
+    assert "holds files already" in capsys.readouterr().err
+    seeds = ",".join(str(seed) for seed in range(MAX_KEPT_RUNS + 1))
+    assert main(["sweep", "--set", f"sensors.seed={seeds}", "--out", str(tmp_path / "u.csv"),
+                 "--keep-runs", str(tmp_path / "many")]) == 2
+    assert f"at most {MAX_KEPT_RUNS} are kept" in capsys.readouterr().err
+    assert not (tmp_path / "t.csv").exists() and not (tmp_path / "many").exists()
+
+
 def test_sweep_default_out_is_named_after_the_scenario(tmp_path: Path, monkeypatch,
                                                         capsys) -> None:
     monkeypatch.chdir(tmp_path)
