@@ -838,8 +838,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return ", ".join(f"{key}={cell_text(value)}" for key, value in rows[k][0].items())
 
     for k, folder in enumerate(kept):  # each run again alone: the same bits as its row
-        write_run(run_scenario(scenarios[k], args.engine), folder)
-        print(f"wrote {folder} ({settings_of(k)})", flush=True)
+        print(f"run {k + 1} ({settings_of(k)}):", flush=True)
+        write_run(run_scenario(scenarios[k], args.engine), folder, on_written=_say_written)
 
     unfinished = [k for k, (_, summary) in enumerate(rows)
                   if summary["status"] in CUT_SHORT_STATUSES]

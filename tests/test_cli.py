@@ -550,7 +550,7 @@ def test_a_sweep_keeps_each_runs_folder_on_request(tmp_path: Path, capsys) -> No
     assert main(["sweep", "--set", "controller.lam=4,16", "--set", "scenario.duration=0.3",
                  "--out", str(tmp_path / "s.csv"), "--keep-runs", str(kept)]) == 0
     out = capsys.readouterr().out
-    assert f"wrote {kept / '1'} (controller.lam=4, scenario.duration=0.3)" in out
+    assert f"run 1 (controller.lam=4, scenario.duration=0.3):\nwrote {kept / '1'}" in out
     assert sorted(path.name for path in kept.iterdir()) == ["1", "2"]
     with (tmp_path / "s.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
