@@ -806,7 +806,8 @@ def list_scenarios() -> dict[Path, list[tuple[str, str]]]:
     -------
     dict of Path to list of (str, str)
         Folder to ``(file stem, [scenario] description)`` sorted by name; a file that cannot
-        be read is listed with a description saying so, rather than hiding the others.
+        be read, or whose scenario a run would refuse, is listed with a description saying
+        so (its first problem), rather than hiding the others.
     """
     folders = [(folder, sorted(path for path in folder.glob("*.toml") if path.is_file()))
                for folder in scenario_folders()]
@@ -820,9 +821,16 @@ def list_scenarios() -> dict[Path, list[tuple[str, str]]]:
                 continue
             seen.add(path.stem)
             try:
-                description = str(scenario_entry(read_scenario_dict(path), "description", ""))
+                data = read_scenario_dict(path)
+                description = str(scenario_entry(data, "description", ""))
             except ScenarioError as err:
                 description = f"(unreadable: {err})"
+            else:
+                try:  # what a run of it would refuse, said before the run
+                    check_scenario(scenario_from_dict(data, source=str(path)))
+                except ScenarioError as err:
+                    problem = str(err).removeprefix(f"{path}: ")
+                    description = f"{description} (does not load: {problem})".lstrip()
             if path.stem in later:
                 description += " (hides the shipped one)"
             listing[folder].append((path.stem, description))

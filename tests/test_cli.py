@@ -817,12 +817,18 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
     local.mkdir()
     shipped_text = (ROOT / "scenarios" / "accel_frozen_snow.toml").read_text()
     (local / "mine.toml").write_text('[scenario]\ndescription = "my own case"\n')
+    (local / "typo.toml").write_text('[scenario]\ndescription = "a typo"\n[controller]\netta = 1\n')
     (local / "accel_frozen_snow.toml").write_text(shipped_text)  # takes the shipped one's place
     monkeypatch.chdir(tmp_path)
     assert main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()
     rows = {line.split()[0]: line for line in lines if line.startswith("  ")}
-    assert "my own case" in rows["mine"]
+    assert "my own case" in rows["mine"] and "does not load" not in rows["mine"]
+    # what a run of it would refuse, said where it is listed
+    assert rows["typo"].split(None, 1)[1] == (
+        "a typo (does not load: [controller] etta: unknown key (did you mean 'eta'?); allowed "
+        "keys: enabled, slip_target, eta, lam, phi0, torque_max, torque_rate_max, estimator, "
+        "brake_release_speed, per_side, grade_known)")
     assert "shipped" in rows["accel_frozen_snow"]  # says it hides the shipped one
     assert sum(line.split()[:1] == ["accel_frozen_snow"] for line in lines) == 1
     assert "brake_frozen_snow" in rows
@@ -937,7 +943,8 @@ def test_plot_draws_the_time_window_only(written_runs, tmp_path: Path, monkeypat
     for runs, (start, end) in zip(drawn, ((0.2, 0.5), (0.0, 0.5), (0.2, 1.0))):
         for columns in runs.values():
             inside = (whole["t"] >= start) & (whole["t"] <= end)
-            assert columns["t"][0] == pytest.approx(start) and columns["t"][-1] == pytest.approx(end)
+            assert columns["t"][0] == pytest.approx(start)
+            assert columns["t"][-1] == pytest.approx(end)
             assert all(len(values) == inside.sum() for values in columns.values())
     np.testing.assert_array_equal(next(iter(drawn[0].values()))["va"],
                                   whole["va"][(whole["t"] >= 0.2) & (whole["t"] <= 0.5)])
