@@ -542,7 +542,10 @@ class _Group:
         self.controller = stack_params([s.controller for s in scenarios],
                                        skip=("slip_target", "estimator"))
         self.initial = stack_params([s.initial for s in scenarios])
-        self.driver_torque = stack_params([s.driver for s in scenarios]).torque
+        self.driver_torque = stack_params([s.driver for s in scenarios], skip=("steps",)).torque
+        # The runs' later demands ([driver] steps), in time order: (time, run, torque).
+        self.demand_steps = sorted((time, lane, torque) for lane, s in enumerate(scenarios)
+                                   for time, torque in s.driver.steps)
         # Run by run with the scalar function: "peak" is a golden-section search.
         self.slip_target = np.array([
             resolve_slip_target(s.controller, s.vehicle, s.terrain, s.driver.torque)
@@ -600,6 +603,8 @@ class _Group:
         active = np.ones(n, dtype=bool)
         all_active = True
         steps_done = 0
+        demand_steps, next_step = self.demand_steps, 0
+        demand = np.array(_as_lanes(self.driver_torque, n), dtype=float) if demand_steps else None
         try:
             with np.errstate(all="ignore"):  # frozen lanes may hold anything; results are checked
                 for tick in range(ticks + 1):
@@ -620,7 +625,15 @@ class _Group:
                                                      sensors.radar_min_speed, np)
                         accel_meas = accelerometer_reading(accel, accel_error[j])
                         va_est = speed_filter.update(ground_speed, accel_meas)
-                    # Controller and actuator.
+                    # Controller and actuator, at this tick's demand (as the single run's
+                    # DriverParams.torque_at: the last step at or before t).
+                    if demand is not None and next_step < len(demand_steps) \
+                            and demand_steps[next_step][0] <= t:
+                        while next_step < len(demand_steps) and demand_steps[next_step][0] <= t:
+                            _, lane, torque_now = demand_steps[next_step]
+                            demand[lane] = torque_now
+                            next_step += 1
+                        law.set_demand(demand.copy())
                     est = estimate_state(va_est, omega, omega, accel_meas - speed_filter.offset,
                                          radius, mass, terrain, self.estimator)
                     torque_law, s = control_torque(est, phi, law)

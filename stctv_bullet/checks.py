@@ -231,7 +231,8 @@ def why_no_value(check: Check, scenario: Scenario) -> str:
     if metric in CONTROLLED_ONLY and not scenario.controller.enabled:
         return (f"{scenario.name} runs without traction control, which gives no {metric} (it "
                 "is taken over the rows in which the controller set the torque)")
-    if metric in CONTROLLED_ONLY and scenario.driver.torque == 0.0:
+    demands = (scenario.driver.torque, *(torque for _, torque in scenario.driver.steps))
+    if metric in CONTROLLED_ONLY and not any(demands):
         return (f"{scenario.name}'s driver asks for no torque, which the controller cannot "
                 f"trim, so it sets no row and gives no {metric}")
     last_row = scenario.run.tick_time(scenario.run.ticks)  # a row a control period

@@ -105,7 +105,7 @@ class ControlLaw:
         self.slip_target = i_d = slip_target
         self.boundary_layer = boundary_layer
         braking = driver_torque < 0.0
-        self.driver = driver_torque
+        self._braking = braking
         self.enabled = params.enabled
         b3 = vehicle.b3
         self.b2 = vehicle.b2
@@ -128,9 +128,7 @@ class ControlLaw:
             layered,
             params.eta * -per_element(math.expm1, -lam * period) / xp.where(layered, lam, 1.0),
             params.eta * period))
-        # Driver bounds: drive 0 <= T <= T_driver, brake T_driver <= T <= 0.
-        self.lower = _plain(xp.where(braking, driver_torque, 0.0))
-        self.upper = _plain(xp.where(braking, 0.0, driver_torque))
+        self.set_demand(driver_torque)
         # Below this estimated ground speed a braking driver's demand passes through (-inf:
         # never, for a driving run).
         self.release_speed = _plain(xp.where(braking, params.brake_release_speed, -math.inf))
@@ -138,6 +136,16 @@ class ControlLaw:
         self.always_active = (self.enabled is True
                               and not isinstance(self.release_speed, np.ndarray)
                               and self.release_speed == -math.inf)
+
+
+    def set_demand(self, driver_torque: Number) -> None:
+        """The driver's demand from now on (N m, per run), on the same side of zero as the
+        first (``[driver] steps``): the bounds the law's command is held within."""
+        xp = self.xp
+        self.driver = driver_torque
+        # Driver bounds: drive 0 <= T <= T_driver, brake T_driver <= T <= 0.
+        self.lower = _plain(xp.where(self._braking, driver_torque, 0.0))
+        self.upper = _plain(xp.where(self._braking, 0.0, driver_torque))
 
 
 def _plain(x: Any) -> Any:
@@ -308,6 +316,10 @@ class StctvController:
         self._phi = p.phi0
         #: Whether each sprocket gets its own command (``[controller] per_side``).
         self.per_side = p.per_side
+
+    def set_demand(self, driver_torque: float) -> None:
+        """The driver's demand from this tick on (N m): :meth:`ControlLaw.set_demand`."""
+        self._law.set_demand(driver_torque)
 
     def law(self, est: Estimate) -> tuple[float, float]:
         """The unlimited STCTV torque (N m) and the surface S (m/s) for an estimate."""

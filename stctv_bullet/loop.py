@@ -190,12 +190,15 @@ def run_closed_loop(
                        column_descriptions=dict(getattr(plant, "extra_descriptions", {})))
     radius = scenario.vehicle.r
     braking = scenario.braking
+    driver = scenario.driver
 
     try:
         state: PlantState = plant.reset()
         for tick in range(ticks + 1):
             t = run.tick_time(tick)
             meas = sensors.read(state)
+            if driver.steps:  # the demand of this tick, for its command
+                controller.set_demand(driver.torque_at(t))
             out = controller.update(meas)
             sides: tuple[float, ...] = ()
             if out.side_commands is None:

@@ -397,6 +397,20 @@ class DriverParams:
 
     #: Torque demand per sprocket (N m): > 0 accelerate, < 0 brake.
     torque: float = 10_000.0
+    #: Later demands, as (time s, torque N m) pairs: from each time on, the demand is that
+    #: torque (a tip-in, a tip-out, a brake eased), on the same side of zero as ``torque``
+    #: and at most the actuator's limit; times increasing. Empty: the demand stays ``torque``.
+    steps: tuple[tuple[float, float], ...] = ()
+
+    def torque_at(self, t: float) -> float:
+        """The demand at time ``t`` (s), in N m: the torque of the last step at or before
+        ``t``, else :attr:`torque`."""
+        torque = self.torque
+        for time, later in self.steps:
+            if time > t:
+                break
+            torque = later
+        return torque
 
 
 #: Estimates of the tractive force H the controller can use (:attr:`ControllerParams.estimator`;

@@ -80,6 +80,10 @@ def mixed_runs(ideal: bool) -> list[Scenario]:
         # part throttle and a light brake: the driver's demand, not the law, sets most rows
         changed(accel, driver={"torque": 3000.0}, sensors={"seed": 17}),
         changed(brake, driver={"torque": -2000.0}, sensors={"seed": 19}),
+        # later demands ([driver] steps): a tip-in and a tip-out, a brake pressed harder
+        changed(accel, driver={"torque": 3000.0, "steps": ((0.4, 10000.0), (1.2, 4000.0))}),
+        changed(brake, driver={"torque": -3000.0, "steps": ((0.5, -10000.0),)},
+                sensors={"seed": 23}),
     ]
 
 
@@ -118,7 +122,7 @@ def test_batch_equals_single_runs(ideal: bool, seconds: float | None) -> None:
         alone = single(scenario)
         assert_same_summary(result.summaries[index], alone.summary())
         assert result.rows[index] == len(alone.trajectory)
-        if index in (0, 3, 5, 6, 9, 10):
+        if index in (0, 3, 5, 6, 9, 10, 12, 13):
             assert_same_trajectory(result.trajectory(index), alone.trajectory.as_dict())
     # both kinds of ending are in the mix, and runs the driver's demand sets for the most part
     assert set(result.status) == {"completed", "stopped"}

@@ -303,6 +303,31 @@ def test_a_demand_the_law_does_not_trim_is_the_drivers_row(name: str, demand: fl
     assert np.all(full["tc_active"][full["va_meas"] >= 0.5] == 1.0)
 
 
+def test_a_tip_in_hands_the_torque_to_the_law_and_a_tip_out_back() -> None:
+    """[driver] steps: 3 000 N m, 10 000 from 1 s, 4 000 from 2 s. At part throttle the
+    demand passes (slip 0.04); from the tip-in the law trims it and holds the target (0.2);
+    after the tip-out the demand passes again (slip 0.064 at 3 s). The command never exceeds
+    the demand of its tick."""
+    base = shipped("accel_frozen_snow", ideal=False)
+    scenario = replace(base, run=replace(base.run, duration=3.0),
+                       driver=DriverParams(torque=3000.0, steps=((1.0, 10_000.0),
+                                                                 (2.0, 4000.0))))
+    cols = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic").trajectory.as_dict()
+    t = cols["t"]
+    demand = np.array([scenario.driver.torque_at(time) for time in t])
+    assert list(np.unique(demand)) == [3000.0, 4000.0, 10_000.0]
+    assert np.all((cols["torque_cmd"] <= demand) & (cols["torque_cmd"] >= 0.0))
+    part, full, eased = (t > 0.5) & (t < 1.0), (t > 1.5) & (t < 2.0), t > 2.5
+    assert np.all(cols["tc_active"][part] == 0.0) and np.all(cols["tc_active"][eased] == 0.0)
+    assert np.all(cols["tc_active"][full] == 1.0)
+    assert np.all(np.abs(cols["slip"][part] - 0.04) < 0.01)
+    assert np.all(np.abs(cols["slip"][full] - 0.2) <= 0.02)  # the settling band
+    assert np.all(cols["torque_cmd"][eased] == 4000.0)
+    assert round(float(cols["slip"][-1]), 3) == 0.064
+    # without steps the demand is the torque at every time
+    assert DriverParams(torque=-5.0).torque_at(1e9) == -5.0
+
+
 def test_below_the_release_speed_the_braking_driver_takes_over() -> None:
     """Anti-lock below ``brake_release_speed`` (0.5 m/s of estimated ground speed) hands the
     driver's brake back, as anti-lock systems do: every row below it is the driver's, every

@@ -433,6 +433,15 @@ ERROR_CASES = [
     ("terrain-preset", "[terrain]\npreset = \"ice\"\n",
      "terrain.preset", ["'frozen_snow'", "'snow_literature'"]),
     ("preset-not-string", "[terrain]\npreset = 1\n", "terrain.preset", ["expected a string"]),
+    # later demands
+    ("steps-other-side", "[driver]\nsteps = [[1.0, -100.0]]\n", "driver.steps",
+     ["step 1 (at 1 s): -100 N m", ">= 0 (the run drives)"]),
+    ("steps-past-the-limit", "[driver]\ntorque = -5000\nsteps = [[1.0, -20000.0]]\n",
+     "driver.steps", ["<= 0 (the run brakes)", "torque_max = 10000"]),
+    ("steps-backwards", "[driver]\nsteps = [[2.0, 1.0], [1.0, 2.0]]\n", "driver.steps",
+     ["times >= 0 and increasing"]),
+    ("steps-not-pairs", "[driver]\nsteps = [1.0, 2.0]\n", "driver.steps",
+     ["expected an array of 2 numbers"]),
 ]
 
 
@@ -820,6 +829,15 @@ def reloaded(scenario: Scenario, header: str = "") -> Scenario:
     cannot carry: it is the file)."""
     back = scenario_from_dict(tomllib.loads(scenario_toml(scenario, header)), scenario.source)
     return back
+
+
+def test_later_demands_are_written_and_read_back() -> None:
+    scenario = scenario_from_dict({"driver": {"torque": 3000.0,
+                                              "steps": [[1.0, 10000], [2.5, 4000.0]]}})
+    assert scenario.driver.steps == ((1.0, 10000.0), (2.5, 4000.0))
+    assert reloaded(scenario) == scenario
+    assert [scenario.driver.torque_at(t) for t in (0.0, 0.999, 1.0, 2.4, 2.5, 9.0)] == [
+        3000.0, 3000.0, 10000.0, 10000.0, 4000.0, 4000.0]
 
 
 @pytest.mark.parametrize("name", SHIPPED)
