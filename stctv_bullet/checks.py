@@ -231,11 +231,14 @@ def why_no_value(check: Check, scenario: Scenario) -> str:
     if metric in CONTROLLED_ONLY and not scenario.controller.enabled:
         return (f"{scenario.name} runs without traction control, which gives no {metric} (it "
                 "is taken over the rows in which the controller set the torque)")
-    demands = (scenario.driver.torque, *(torque for _, torque in scenario.driver.steps))
+    last_row = scenario.run.tick_time(scenario.run.ticks)  # a row a control period
+    driver = scenario.driver
+    # The demands the run's rows have: the first (or a step at 0) and each step up to the end.
+    demands = (driver.torque_at(0.0), *(torque for time, torque in driver.steps
+                                        if 0.0 < time <= last_row))
     if metric in CONTROLLED_ONLY and not any(demands):
         return (f"{scenario.name}'s driver asks for no torque, which the controller cannot "
                 f"trim, so it sets no row and gives no {metric}")
-    last_row = scenario.run.tick_time(scenario.run.ticks)  # a row a control period
     if metric in FROM_BAND_START and last_row < IN_BAND_START:
         return (f"{scenario.name}'s last row is at {last_row:.4g} s, which gives no {metric} "
                 f"(it is taken from {IN_BAND_START:g} s on)")

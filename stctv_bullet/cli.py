@@ -802,6 +802,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                            f"it is; give e.g. {out.with_suffix('.csv')}")
         # Every combination is validated before the folder is made: bad input writes nothing.
         settings, scenarios = sweep_scenarios(base, grid, source=str(path), engine=args.engine)
+        _refuse_checks_no_run_can_have(checks, scenarios)  # before any folder is made
         kept = _kept_run_folders(args.keep_runs, len(scenarios)) if args.keep_runs else []
         prepare_output_dir(out.parent, [out.name, document.name])
         if kept:
@@ -809,7 +810,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                                [f"{folder.name}/{file}" for folder in kept for file in RUN_FILES])
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set, sweep=True)) from None
-    _refuse_checks_no_run_can_have(checks, scenarios)
     _caution(scenarios, [args.engine])
     _note_unread(list(grid), scenarios)
     if args.engine == "analytic":
@@ -839,7 +839,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     for k, folder in enumerate(kept):  # each run again alone: the same bits as its row
         print(f"run {k + 1} ({settings_of(k)}):", flush=True)
-        write_run(run_scenario(scenarios[k], args.engine), folder, on_written=_say_written)
+        again = run_scenario(scenarios[k], args.engine)
+        write_run(again, folder, on_written=_say_written)
+        if again.status == "interrupted":  # its rows so far are kept; the sweep stops
+            return _exit_status(again)
 
     unfinished = [k for k, (_, summary) in enumerate(rows)
                   if summary["status"] in CUT_SHORT_STATUSES]
@@ -1060,9 +1063,10 @@ def build_parser() -> argparse.ArgumentParser:
                               "bullet: one PyBullet run each, [bullet] keys sweepable")
     p_sweep.add_argument("--keep-runs", metavar="DIR",
                          help="also write each run's results folder (trajectory.csv, "
-                              "summary.json, scenario.toml, plot.png) into DIR/001, DIR/002, "
-                              f"... (at most {MAX_KEPT_RUNS} runs; each is run again alone, "
-                              "the same bits as its row), for plot DIR/*")
+                              "summary.json, scenario.toml, plot.png) into DIR/1, DIR/2, ... "
+                              "(numbered to one width: 01 to 10 for ten runs; at most "
+                              f"{MAX_KEPT_RUNS} runs; each is run again alone, the same bits "
+                              "as its row), for plot DIR/*")
     p_sweep.add_argument("--workers", type=int, default=None,
                          help="processes to share the runs among (default: the CPUs this "
                               "process may use; analytic: 1000 runs a process at least)")

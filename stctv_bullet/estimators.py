@@ -75,8 +75,10 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
     acceleration estimate's (both tested). Braking from speed is not affected.
     """
     controller = scenario.controller
-    if not (controller.enabled and controller.estimator == "model"
-            and scenario.driver.torque > 0.0):
+    driver = scenario.driver
+    driving = not scenario.braking and any(
+        torque > 0.0 for torque in (driver.torque, *(later for _, later in driver.steps)))
+    if not (controller.enabled and controller.estimator == "model" and driving):
         return None
     reasons = []
     if not scenario.sensors.ideal and scenario.initial.va < MODEL_ESTIMATE_START_SPEED:

@@ -30,7 +30,6 @@ import copy
 import dataclasses
 import difflib
 import functools
-import itertools
 import math
 import re
 import tomllib
@@ -234,12 +233,6 @@ def _slip_target_ok(value: float | str) -> bool:
     return -1.0 < value < 1.0
 
 
-def _steps_ok(value: tuple[tuple[float, float], ...]) -> bool:
-    times = [time for time, _ in value]
-    return all(time >= 0.0 for time in times) and all(
-        earlier < later for earlier, later in itertools.pairwise(times))
-
-
 _POSITIVE = _greater(0)
 _NON_NEGATIVE = _at_least(0)
 _AT_LEAST_ONE = _at_least(1)
@@ -341,7 +334,6 @@ _RULES: dict[str, _Rule] = {
     "controller.slip_target": _Rule(
         _slip_target_ok, 'a number strictly inside (-1, 1), or the string "peak"'
     ),
-    "driver.steps": _Rule(_steps_ok, "(time, torque) pairs with times >= 0 and increasing"),
     "controller.eta": _NON_NEGATIVE,
     "controller.lam": _NON_NEGATIVE,
     "controller.phi0": _NON_NEGATIVE,
@@ -1176,20 +1168,30 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
 
     # A later demand stays on the first one's side of zero: the run drives or brakes
     # throughout (its slip target's sign, its stop, the law's form follow from that).
+    # (Beyond torque_max a demand is the actuator's to cut, as the first one's is.)
     first = scenario.driver.torque
+    earlier = -math.inf
     for number, (time, later) in enumerate(scenario.driver.steps, start=1):
         side = "<= 0 (the run brakes)" if first < 0 else ">= 0 (the run drives)"
-        if (first < 0 and later > 0) or (first >= 0 and later < 0) \
-                or abs(later) > controller.torque_max:
+        if (first < 0 and later > 0) or (first >= 0 and later < 0):
             raise ScenarioError(
                 source,
                 f"step {number} (at {time:g} s): {later:g} N m; allowed: {side}, as "
-                f"driver.torque = {first:g}, and |torque| <= controller.torque_max = "
-                f"{controller.torque_max:g} N m",
+                f"driver.torque = {first:g}",
                 "driver",
                 "steps",
                 related=("torque",),
             )
+        if not time > earlier or time < 0.0:
+            raise ScenarioError(
+                source,
+                f"step {number} is at {time:g} s" + (f", not after step {number - 1}'s "
+                                                     f"{earlier:g} s" if time >= 0.0 else "")
+                + "; allowed: times >= 0 s, each after the one before",
+                "driver",
+                "steps",
+            )
+        earlier = time
 
     # Unified slip is positive when driving and negative when braking (PHYSICS section 1),
     # so a target of the other sign can never be reached.

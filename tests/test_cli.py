@@ -573,6 +573,40 @@ def test_a_sweep_keeps_each_runs_folder_on_request(tmp_path: Path, capsys) -> No
     assert not (tmp_path / "t.csv").exists() and not (tmp_path / "many").exists()
 
 
+def test_kept_runs_stop_with_an_interrupted_one_and_a_refused_sweep_makes_none(
+        tmp_path: Path, monkeypatch, capsys) -> None:
+    """A signal during a kept run: its folder holds its rows so far (status interrupted),
+    the sweep stops there with the signal's status. A sweep refused for its checks makes no
+    kept folder, so that it can be given again as it should be."""
+    from stctv_bullet import runner
+
+    real = runner.run_scenario
+    calls = []
+
+    def second_interrupted(scenario, engine, **kwargs):
+        calls.append(scenario)
+        result = real(scenario, engine, **kwargs)
+        if len(calls) == 2:
+            result.status, result.signal_number = "interrupted", 15
+            result.reason = "interrupted by signal 15"
+        return result
+
+    monkeypatch.setattr(runner, "run_scenario", second_interrupted)
+    kept = tmp_path / "runs"
+    assert main(["sweep", "--set", "controller.lam=4,8,16", "--set", "scenario.duration=0.1",
+                 "--out", str(tmp_path / "s.csv"), "--keep-runs", str(kept)]) == 143
+    assert len(calls) == 2  # the third is not run
+    summary = json.loads((kept / "2" / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["interrupted"] is True
+    assert not any((kept / "3").iterdir())
+    assert "interrupted" in capsys.readouterr().err
+    monkeypatch.undo()
+    refused = tmp_path / "refused"
+    assert main(["sweep", "--set", "controller.lam=4,8", "--check", "stop_distance<=10",
+                 "--out", str(tmp_path / "t.csv"), "--keep-runs", str(refused)]) == 2
+    assert not refused.exists() and not (tmp_path / "t.csv").exists()
+
+
 def test_sweep_default_out_is_named_after_the_scenario(tmp_path: Path, monkeypatch,
                                                         capsys) -> None:
     monkeypatch.chdir(tmp_path)
@@ -1246,6 +1280,9 @@ def test_the_overlay_draws_each_distinct_slip_target_once(written_runs) -> None:
 
 @pytest.mark.parametrize("engine, settings, reasons", [
     ("analytic", ['controller.estimator="model"'], ["realistic sensors"]),
+    # a start whose demand comes with a step at 0 (the same run, byte for byte)
+    ("analytic", ['controller.estimator="model"', "driver.torque=0.0",
+                  "driver.steps=[[0.0, 10000.0]]"], ["realistic sensors"]),
     ("analytic", [], []),  # the shipped acceleration estimate
     ("analytic", ['controller.estimator="model"', "sensors.ideal=true"], []),
     ("analytic", ['controller.estimator="model"', "controller.enabled=false"], []),

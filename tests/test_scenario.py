@@ -436,10 +436,12 @@ ERROR_CASES = [
     # later demands
     ("steps-other-side", "[driver]\nsteps = [[1.0, -100.0]]\n", "driver.steps",
      ["step 1 (at 1 s): -100 N m", ">= 0 (the run drives)"]),
-    ("steps-past-the-limit", "[driver]\ntorque = -5000\nsteps = [[1.0, -20000.0]]\n",
-     "driver.steps", ["<= 0 (the run brakes)", "torque_max = 10000"]),
+    ("steps-brake-other-side", "[driver]\ntorque = -5000\nsteps = [[1.0, 200.0]]\n",
+     "driver.steps", ["<= 0 (the run brakes)", "driver.torque = -5000"]),
     ("steps-backwards", "[driver]\nsteps = [[2.0, 1.0], [1.0, 2.0]]\n", "driver.steps",
-     ["times >= 0 and increasing"]),
+     ["step 2 is at 1 s, not after step 1's 2 s", "times >= 0 s, each after the one before"]),
+    ("steps-negative-time", "[driver]\nsteps = [[-1.0, 1.0]]\n", "driver.steps",
+     ["step 1 is at -1 s; allowed: times >= 0 s"]),
     ("steps-not-pairs", "[driver]\nsteps = [1.0, 2.0]\n", "driver.steps",
      ["expected an array of 2 numbers"]),
 ]
