@@ -419,18 +419,22 @@ def test_a_local_scenario_that_hides_a_shipped_one_gets_a_note(tmp_path: Path, m
     monkeypatch.chdir(tmp_path)
     for given, noted in (("accel_frozen_snow", True), (str(local), False),
                          ("brake_frozen_snow", False)):
-        assert main(["run", given, "--engine", "analytic", "--set", "scenario.duration=0.05",
-                     "--out", str(tmp_path / "r")]) == 0
+        # a sweep draws no figure: the note is the lookup's, whichever command looks
+        assert main(["sweep", given, "--set", "scenario.duration=0.05,0.1",
+                     "--out", str(tmp_path / "s.csv")]) == 0
         notes = [line for line in capsys.readouterr().err.splitlines() if "hides" in line]
         expected = (f"note: accel_frozen_snow is {local}, which hides the shipped scenario of "
                     f"that name (give its path to run that one: {SCENARIO_DIR / local.name})")
         assert notes == ([expected] if noted else [])
+    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--set",
+                 "scenario.duration=0.05", "--out", str(tmp_path / "r")]) == 0
+    assert "hides" in capsys.readouterr().err
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["scenario"] == \
         "brake_frozen_snow"
     # a copy of the shipped file (a checkout beside an installed package) hides nothing
     local.write_bytes((SCENARIO_DIR / local.name).read_bytes())
-    assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--set",
-                 "scenario.duration=0.05", "--out", str(tmp_path / "r")]) == 0
+    assert main(["sweep", "accel_frozen_snow", "--set", "scenario.duration=0.05,0.1",
+                 "--out", str(tmp_path / "s.csv")]) == 0
     assert "hides" not in capsys.readouterr().err
 
 
@@ -491,6 +495,7 @@ def test_a_preset_out_of_range_stops_the_run_on_one_line(tmp_path: Path, monkeyp
     assert not (tmp_path / "r").exists()  # refused before the folder is made
 
 
+@pytest.mark.slow
 @pytest.mark.bullet
 def test_compare_runs_both_engines_when_one_rolls_back(tmp_path: Path, capsys) -> None:
     """Rolling back is a physical outcome: compare goes on to the other engine and compares
