@@ -805,9 +805,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         _refuse_checks_no_run_can_have(checks, scenarios)  # before any folder is made
         kept = _kept_run_folders(args.keep_runs, len(scenarios)) if args.keep_runs else []
         prepare_output_dir(out.parent, [out.name, document.name])
-        if kept:
-            prepare_output_dir(Path(args.keep_runs),
-                               [f"{folder.name}/{file}" for folder in kept for file in RUN_FILES])
+        if kept:  # proved writable now; each run's folder is made as its run is written
+            prepare_output_dir(Path(args.keep_runs))
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set, sweep=True)) from None
     _caution(scenarios, [args.engine])
@@ -840,6 +839,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for k, folder in enumerate(kept):  # each run again alone: the same bits as its row
         print(f"run {k + 1} ({settings_of(k)}):", flush=True)
         again = run_scenario(scenarios[k], args.engine)
+        try:
+            prepare_output_dir(folder, RUN_FILES)
+        except OutputError as err:
+            raise CliError(str(err), EXIT_CANNOT_WRITE) from None
         write_run(again, folder, on_written=_say_written)
         if again.status == "interrupted":  # its rows so far are kept; the sweep stops
             return _exit_status(again)

@@ -603,7 +603,7 @@ def test_kept_runs_stop_with_an_interrupted_one_and_a_refused_sweep_makes_none(
     assert len(calls) == 2  # the third is not run
     summary = json.loads((kept / "2" / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["interrupted"] is True
-    assert not any((kept / "3").iterdir())
+    assert not (kept / "3").exists()  # made as its run is written, and it never ran
     assert "interrupted" in capsys.readouterr().err
     monkeypatch.undo()
     refused = tmp_path / "refused"
