@@ -604,7 +604,7 @@ class _Group:
         all_active = True
         steps_done = 0
         demand_steps, next_step = self.demand_steps, 0
-        demand = np.array(_as_lanes(self.driver_torque, n), dtype=float) if demand_steps else None
+        demand = _as_lanes(self.driver_torque, n) if demand_steps else None
         try:
             with np.errstate(all="ignore"):  # frozen lanes may hold anything; results are checked
                 for tick in range(ticks + 1):
@@ -627,13 +627,14 @@ class _Group:
                         va_est = speed_filter.update(ground_speed, accel_meas)
                     # Controller and actuator, at this tick's demand (as the single run's
                     # DriverParams.torque_at: the last step at or before t).
-                    if demand is not None and next_step < len(demand_steps) \
-                            and demand_steps[next_step][0] <= t:
+                    if demand is not None:
+                        reached = next_step
                         while next_step < len(demand_steps) and demand_steps[next_step][0] <= t:
                             _, lane, torque_now = demand_steps[next_step]
                             demand[lane] = torque_now
                             next_step += 1
-                        law.set_demand(demand.copy())
+                        if next_step != reached:
+                            law.set_demand(demand.copy())
                     est = estimate_state(va_est, omega, omega, accel_meas - speed_filter.offset,
                                          radius, mass, terrain, self.estimator)
                     torque_law, s = control_torque(est, phi, law)

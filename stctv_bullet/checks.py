@@ -232,11 +232,7 @@ def why_no_value(check: Check, scenario: Scenario) -> str:
         return (f"{scenario.name} runs without traction control, which gives no {metric} (it "
                 "is taken over the rows in which the controller set the torque)")
     last_row = scenario.run.tick_time(scenario.run.ticks)  # a row a control period
-    driver = scenario.driver
-    # The demands the run's rows have: the first (or a step at 0) and each step up to the end.
-    demands = (driver.torque_at(0.0), *(torque for time, torque in driver.steps
-                                        if 0.0 < time <= last_row))
-    if metric in CONTROLLED_ONLY and not any(demands):
+    if metric in CONTROLLED_ONLY and not any(scenario.driver.demands(last_row)):
         return (f"{scenario.name}'s driver asks for no torque, which the controller cannot "
                 f"trim, so it sets no row and gives no {metric}")
     if metric in FROM_BAND_START and last_row < IN_BAND_START:

@@ -824,6 +824,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     failed = [failed_checks(summary, checks) for _, summary in rows] if checks else None
+
     def say_written(written: Path) -> None:
         runs = f" ({len(rows)} runs on the {args.engine} engine)" if written == out else ""
         print(f"wrote {written}{runs}", flush=True)
@@ -877,7 +878,7 @@ MAX_KEPT_RUNS = 50
 
 def _kept_run_folders(folder: str, count: int) -> list[Path]:
     """The folders ``sweep --keep-runs`` writes the runs into, one a run in the table's
-    order, numbered from 1 to the same width (``001``, ``002``, ...).
+    order, numbered from 1 to the width of the count (``01`` to ``10`` for ten runs).
 
     Raises
     ------
@@ -912,15 +913,15 @@ def sweep_table_lines(rows: Sequence[tuple[dict[str, Any], dict[str, Any]]]) -> 
     keys = list(rows[0][0]) if rows else []
     metrics = [name for name in SWEEP_PRINTED if any(summary.get(name) is not None
                                                       for _, summary in rows)]
-    statuses = any(summary["status"] not in FINISHED_STATUSES for _, summary in rows)
-    header = [*keys, *(["status"] if statuses else []),
+    show_status = any(summary["status"] not in FINISHED_STATUSES for _, summary in rows)
+    header = [*keys, *(["status"] if show_status else []),
               *(METRIC_LABELS[name] for name in metrics)]
     units = [""] * (len(header) - len(metrics)) + [METRIC_UNITS[name] for name in metrics]
     table = [header, units]
     for settings, summary in rows[:SWEEP_PRINTED_RUNS]:
         values = [summary.get(name) for name in metrics]
         table.append([*(cell_text(settings[key]) for key in keys),
-                      *([summary["status"]] if statuses else []),
+                      *([summary["status"]] if show_status else []),
                       *("-" if value is None else f"{value:.4g}" for value in values)])
     widths = [max(len(row[k]) for row in table) for k in range(len(header))]
     lines = ["  " + "  ".join(cell.rjust(width) for cell, width in zip(row, widths))

@@ -64,8 +64,8 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
         difference after :data:`SLIP_COMPARISON_START`, and the summary metrics side by side with
         their ``difference`` (other minus reference, in the metric's unit) and
         ``relative_diff`` (that over ``|reference|``; None at a zero reference and for the final
-        speed of two runs that both stopped or both rolled back); a run that did not finish
-        (rolled back) has its metrics beside the other's with no difference.
+        speed of two stopped runs); a run that did not finish (rolled back) has its metrics
+        beside the other's with no difference.
     """
     a = reference.trajectory.as_dict()
     b = other.trajectory.as_dict()
@@ -89,11 +89,9 @@ def compare_metrics(reference: RunResult, other: RunResult) -> dict[str, Any]:
             other.scenario, b["va_meas"][:n])
     out["slip_mean_abs_diff_after_1s"] = float(np.mean(slip_diff[late])) if late.any() else None
     ma, mb = reference.summary(), other.summary()
-    # A stopped run's final speed is whatever it was on the row below the stop speed, a
-    # rolled-back run's on the row past the rollback speed: no relative difference to speak
-    # of (the stopping distance and time, or the times the runs end, carry the result).
-    stopped = reference.status == other.status and reference.status in ("stopped",
-                                                                         "rolled_back")
+    # A stopped run's final speed is whatever it was on the row below the stop speed: no
+    # relative difference to speak of (the stopping distance and time carry the result).
+    stopped = reference.status == other.status == "stopped"
     # A run cut short has its metrics over its own span: side by side, but no difference to
     # the other's (the series above are compared over the rows both have).
     finished = reference.status in FINISHED_STATUSES and other.status in FINISHED_STATUSES
@@ -222,8 +220,7 @@ def comparison_document(results: Mapping[str, RunResult]) -> dict[str, Any]:
         "grade_deg": scenario.terrain.grade_deg,
         "terrain_change": terrain_change_document(scenario),
         "reference": reference.engine,
-        "units": {"va": "m/s", "vt": "m/s", "slip": "-",
-                  **{key: METRIC_UNITS[key] for key in SIDE_BY_SIDE}},
+        "units": {**COMPARED_SERIES, **{key: METRIC_UNITS[key] for key in SIDE_BY_SIDE}},
         "status": {engine: r.status for engine, r in results.items()},
         "comparisons": {
             f"{r.engine}_vs_{reference.engine}": compare_metrics(reference, r)

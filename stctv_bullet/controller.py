@@ -129,14 +129,11 @@ class ControlLaw:
             params.eta * -per_element(math.expm1, -lam * period) / xp.where(layered, lam, 1.0),
             params.eta * period))
         self.set_demand(driver_torque)
-        # Below this estimated ground speed a braking driver's demand passes through (-inf:
-        # never, for a driving run).
-        self.release_speed = _plain(xp.where(braking, params.brake_release_speed, -math.inf))
+        self.release_speed = release_speed(params.brake_release_speed, braking, xp)
         # Every run driving with the controller on: the driver never takes over.
         self.always_active = (self.enabled is True
                               and not isinstance(self.release_speed, np.ndarray)
                               and self.release_speed == -math.inf)
-
 
     def set_demand(self, driver_torque: Number) -> None:
         """The driver's demand from now on (N m, per run), on the same side of zero as the
@@ -146,6 +143,12 @@ class ControlLaw:
         # Driver bounds: drive 0 <= T <= T_driver, brake T_driver <= T <= 0.
         self.lower = _plain(xp.where(self._braking, driver_torque, 0.0))
         self.upper = _plain(xp.where(self._braking, 0.0, driver_torque))
+
+
+def release_speed(brake_release_speed: Number, braking: Any, xp: Any) -> Number:
+    """The estimated ground speed (m/s) below which a braking driver's demand passes through
+    (the anti-lock's hand-back); -inf, never, for a driving run. Per run, as ``braking``."""
+    return _plain(xp.where(braking, brake_release_speed, -math.inf))
 
 
 def _plain(x: Any) -> Any:
@@ -216,9 +219,8 @@ def law_on_rows(scenario: Scenario, va_meas: np.ndarray) -> np.ndarray:
     controller = scenario.controller
     if not controller.enabled:
         return np.zeros(len(va_meas), dtype=bool)
-    if not scenario.braking:
-        return np.ones(len(va_meas), dtype=bool)
-    return np.asarray(va_meas) >= controller.brake_release_speed
+    return np.asarray(va_meas) >= release_speed(controller.brake_release_speed,
+                                                scenario.braking, np)
 
 
 def law_sets_torque(command: Number, law: ControlLaw, active: Any) -> Any:

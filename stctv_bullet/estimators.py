@@ -75,9 +75,7 @@ def estimator_caution(scenario: Scenario, engines: Collection[str] = ()) -> str 
     acceleration estimate's (both tested). Braking from speed is not affected.
     """
     controller = scenario.controller
-    driver = scenario.driver
-    driving = not scenario.braking and any(
-        torque > 0.0 for torque in (driver.torque, *(later for _, later in driver.steps)))
+    driving = not scenario.braking and any(torque > 0.0 for torque in scenario.driver.demands())
     if not (controller.enabled and controller.estimator == "model" and driving):
         return None
     reasons = []

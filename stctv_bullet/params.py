@@ -398,8 +398,8 @@ class DriverParams:
     #: Torque demand per sprocket (N m): > 0 accelerate, < 0 brake.
     torque: float = 10_000.0
     #: Later demands, as (time s, torque N m) pairs: from each time on, the demand is that
-    #: torque (a tip-in, a tip-out, a brake eased), on the same side of zero as ``torque``
-    #: and at most the actuator's limit; times increasing. Empty: the demand stays ``torque``.
+    #: torque (a tip-in, a tip-out, a brake eased), on the same side of zero as ``torque``;
+    #: times increasing. Empty: the demand stays ``torque``.
     steps: tuple[tuple[float, float], ...] = ()
 
     def torque_at(self, t: float) -> float:
@@ -411,6 +411,12 @@ class DriverParams:
                 break
             torque = later
         return torque
+
+    def demands(self, until: float = math.inf) -> tuple[float, ...]:
+        """The demands (N m) a run's rows from 0 to ``until`` (s) have: the one at 0 and each
+        later step's."""
+        return (self.torque_at(0.0), *(torque for time, torque in self.steps
+                                       if 0.0 < time <= until))
 
 
 #: Estimates of the tractive force H the controller can use (:attr:`ControllerParams.estimator`;

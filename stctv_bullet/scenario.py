@@ -1170,9 +1170,9 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
     # throughout (its slip target's sign, its stop, the law's form follow from that).
     # (Beyond torque_max a demand is the actuator's to cut, as the first one's is.)
     first = scenario.driver.torque
+    side = "<= 0 (the run brakes)" if first < 0 else ">= 0 (the run drives)"
     earlier = -math.inf
     for number, (time, later) in enumerate(scenario.driver.steps, start=1):
-        side = "<= 0 (the run brakes)" if first < 0 else ">= 0 (the run drives)"
         if (first < 0 and later > 0) or (first >= 0 and later < 0):
             raise ScenarioError(
                 source,
@@ -1182,7 +1182,7 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "steps",
                 related=("torque",),
             )
-        if not time > earlier or time < 0.0:
+        if time < 0.0 or time <= earlier:
             raise ScenarioError(
                 source,
                 f"step {number} is at {time:g} s" + (f", not after step {number - 1}'s "

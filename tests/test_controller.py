@@ -14,6 +14,7 @@ from stctv_bullet.estimators import Estimate
 from stctv_bullet.loop import run_closed_loop
 from stctv_bullet.params import DriverParams, InitialState, RunParams
 from stctv_bullet.plants.analytic import AnalyticPlant
+from stctv_bullet.results import settling_band
 
 
 def unlimited(name: str, va: float, vt: float, **controller):
@@ -295,7 +296,10 @@ def test_a_demand_the_law_does_not_trim_is_the_drivers_row(name: str, demand: fl
     drivers = cols["torque_cmd"] == demand
     assert drivers.mean() > 0.99  # measured: all but 1 and 2 rows
     np.testing.assert_array_equal(cols["tc_active"], np.where(drivers, 0.0, 1.0))
-    assert np.all(np.abs(cols["slip"][cols["t"] >= 1.0]) < 0.15)  # short of the target's 0.2
+    # short of the target: below its settling band, which a row the law set would reach
+    target = result.slip_target
+    assert np.all(np.abs(cols["slip"][cols["t"] >= 1.0])
+                  < abs(target) - settling_band(target))
     summary = result.summary()
     assert summary["in_band_share"] is None and summary["slip_error_rms"] is None
     # the full demand where the law would trim it: the shipped runs are the law's throughout
@@ -392,4 +396,6 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
         assert np.array_equal(run["slip"], paper["slip"])
         differ = run["torque"] != paper["torque"]
         assert 0 < differ.sum() <= 15  # measured 15, 10
-        assert np.max(np.abs(run["torque"] - paper["torque"])) <= 1e-12
+        # by its last bit: one spacing of the float at that torque (9e-13 N m at 5 kN m)
+        assert np.all(np.abs(run["torque"] - paper["torque"]) <= np.spacing(
+            np.abs(paper["torque"])))
