@@ -610,7 +610,9 @@ def cmd_terrain(args: argparse.Namespace) -> int:
             except CliError as err:
                 raise CliError(f"{name} is no terrain preset (allowed: "
                                f"{', '.join(TERRAIN_PRESETS)}), nor a scenario: {err}") from None
-    scenarios = {name: load(name, args.set) for name in names if name not in TERRAIN_PRESETS}
+    # each once: a name given twice draws twice, and is read (and noted) once
+    scenarios = {name: load(name, args.set) for name in dict.fromkeys(names)
+                 if name not in TERRAIN_PRESETS}
     if args.set and not scenarios:
         raise CliError("--set changes a scenario, and none is given: name one among the "
                        f"grounds (e.g. stctv-bullet terrain {names[0]} {DEFAULT_SCENARIO} "
@@ -685,11 +687,12 @@ def _terrain_title(grounds: Sequence[Any]) -> str:
 
 def cmd_list(args: argparse.Namespace) -> int:
     """``list``: scenarios (those of ``./scenarios`` first), presets and engines."""
+    from .plants.bullet.urdf import check_buildable
     from .runner import ENGINES
     from .scenario import SCENARIO_DIR, list_scenarios
     from .terrain import peak_slip
 
-    for folder, scenarios in list_scenarios().items():
+    for folder, scenarios in list_scenarios({"bullet": check_buildable}).items():
         if not scenarios:
             continue
         print("shipped scenarios:" if folder.resolve() == SCENARIO_DIR

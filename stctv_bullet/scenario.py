@@ -795,12 +795,20 @@ def find_scenario(name_or_path: str) -> Path:
     raise ScenarioError(name_or_path, problem)
 
 
-def list_scenarios() -> dict[Path, list[tuple[str, str]]]:
+def list_scenarios(engine_checks: Mapping[str, Callable[[Scenario], None]] | None = None,
+                   ) -> dict[Path, list[tuple[str, str]]]:
     """The scenarios :func:`find_scenario` finds by name, by the folder they are found in.
 
     The folders come in the order the lookup tries them (:func:`scenario_folders`); a name in
     two of them is listed in the first only, as the lookup takes it from there, with "(hides
     the shipped one)" after its description.
+
+    Parameters
+    ----------
+    engine_checks : mapping of str to callable, optional
+        Engine name to a check that raises :class:`ScenarioError` for a scenario that engine
+        cannot run though the scenario loads (the bullet engine's vehicle that adds up to no
+        multibody); a scenario one refuses is listed with "(not on ENGINE: problem)".
 
     Returns
     -------
@@ -827,10 +835,18 @@ def list_scenarios() -> dict[Path, list[tuple[str, str]]]:
                 description = f"(unreadable: {err})"
             else:
                 try:  # what a run of it would refuse, said before the run
-                    check_scenario(scenario_from_dict(data, source=str(path)))
+                    scenario = scenario_from_dict(data, source=str(path))
+                    check_scenario(scenario)
                 except ScenarioError as err:
                     problem = str(err).removeprefix(f"{path}: ")
                     description = f"{description} (does not load: {problem})".lstrip()
+                else:
+                    for engine, check in (engine_checks or {}).items():
+                        try:
+                            check(scenario)
+                        except ScenarioError as err:
+                            problem = str(err).removeprefix(f"{path}: ")
+                            description = f"{description} (not on {engine}: {problem})".lstrip()
             if path.stem in later:
                 description += " (hides the shipped one)"
             listing[folder].append((path.stem, description))

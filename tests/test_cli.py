@@ -431,6 +431,10 @@ def test_a_local_scenario_that_hides_a_shipped_one_gets_a_note(tmp_path: Path, m
     assert "hides" in capsys.readouterr().err
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["scenario"] == \
         "brake_frozen_snow"
+    # a name given twice is looked up (and noted) once
+    assert main(["terrain", "accel_frozen_snow", "accel_frozen_snow",
+                 "--out", str(tmp_path / "t")]) == 0
+    assert capsys.readouterr().err.count("hides") == 1
     # a copy of the shipped file (a checkout beside an installed package) hides nothing
     local.write_bytes((SCENARIO_DIR / local.name).read_bytes())
     assert main(["sweep", "accel_frozen_snow", "--set", "scenario.duration=0.05,0.1",
@@ -857,6 +861,7 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
     shipped_text = (ROOT / "scenarios" / "accel_frozen_snow.toml").read_text()
     (local / "mine.toml").write_text('[scenario]\ndescription = "my own case"\n')
     (local / "typo.toml").write_text('[scenario]\ndescription = "a typo"\n[controller]\netta = 1\n')
+    (local / "light.toml").write_text('[scenario]\ndescription = "too light"\n[vehicle]\nmass = 1000.0\n')
     (local / "accel_frozen_snow.toml").write_text(shipped_text)  # takes the shipped one's place
     monkeypatch.chdir(tmp_path)
     assert main(["list"]) == 0
@@ -868,6 +873,10 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
         "a typo (does not load: [controller] etta: unknown key (did you mean 'eta'?); allowed "
         "keys: enabled, slip_target, eta, lam, phi0, torque_max, torque_rate_max, estimator, "
         "brake_release_speed, per_side, grade_known)")
+    # loads, but only the analytic engine can run it: run's default engine would refuse it
+    assert rows["light"].split(None, 1)[1].startswith(
+        "too light (not on bullet: [vehicle] mass: 1000 kg is less than the multibody's hull")
+    assert "not on" not in rows["mine"] and "not on" not in rows["typo"]
     assert "shipped" in rows["accel_frozen_snow"]  # says it hides the shipped one
     assert sum(line.split()[:1] == ["accel_frozen_snow"] for line in lines) == 1
     assert "brake_frozen_snow" in rows
