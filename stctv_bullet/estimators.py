@@ -258,7 +258,8 @@ class GroundSpeedFilter:
     slope's ``g sin(grade)``: its bias, and on a pitching hull ``g sin(pitch)``, which no model
     of the rigid plant foresees (and ``g sin(grade)`` too, were the slope not known). Left
     in, it biases the traction estimate ``H = M a + R`` and, through the law, the slip by
-    ``offset (1 + b2 M / (1 + i_d)) / (lam va)``: 0.1 at 1 m/s for a 0.15 m/s^2 offset in braking.
+    ``offset (1 + i_d + b2 M) / (lam va)`` in braking (0.1 at 1 m/s for a 0.15 m/s^2 offset),
+    ``offset (1 + (1 - i_d) b2 M) / (lam vt)`` in driving.
     While the radar has no reading (its dead band at low speed) the accelerometer alone carries
     the speed, with the last offset; the speed never goes below zero (forward motion only).
 

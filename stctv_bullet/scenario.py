@@ -1208,10 +1208,27 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "steps",
             )
         earlier = time
+        # The last row's command is never applied (the run ends there): a step from then on
+        # would change that row alone, and its metrics with it.
+        last_applied = (scenario.run.ticks - 1) * scenario.run.control_period
+        if time > last_applied * (1.0 + 1e-12):
+            raise ScenarioError(
+                source,
+                f"step {number} is at {time:g} s, after the last torque the run applies (at "
+                f"{last_applied:g} s; the run ends at scenario.duration = "
+                f"{scenario.run.duration:g} s); allowed: times up to {last_applied:g} s",
+                "driver",
+                "steps",
+            )
 
     # Unified slip is positive when driving and negative when braking (PHYSICS section 1),
     # so a target of the other sign can never be reached.
-    target, demand = controller.slip_target, scenario.driver.torque
+    # The run's side is its first demand off zero: a start at 0 that steps up drives.
+    target = controller.slip_target
+    demands = [(f"driver.torque = {scenario.driver.torque:g}", scenario.driver.torque)] + [
+        (f"driver.steps step {number} = {torque:g}", torque)
+        for number, (_, torque) in enumerate(scenario.driver.steps, start=1)]
+    named, demand = next(((n, d) for n, d in demands if d != 0.0), ("", 0.0))
     # "peak" on a ground whose traction rises all the way would be a target of 1 (a locked
     # brake, a spinning track), which the number itself is refused as.
     if target == "peak" and controller.enabled and not has_traction_peak(scenario.vehicle,
@@ -1228,7 +1245,7 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         if demand > 0 and not target > 0:
             raise ScenarioError(
                 source,
-                f"{target:g} contradicts the driving demand driver.torque = {demand:g} > 0; "
+                f"{target:g} contradicts the driving demand {named} > 0; "
                 "allowed: slip_target > 0 when driving (or \"peak\")",
                 "controller",
                 "slip_target",
@@ -1236,7 +1253,7 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         if demand < 0 and not target < 0:
             raise ScenarioError(
                 source,
-                f"{target:g} contradicts the braking demand driver.torque = {demand:g} < 0; "
+                f"{target:g} contradicts the braking demand {named} < 0; "
                 "allowed: slip_target < 0 when braking (or \"peak\")",
                 "controller",
                 "slip_target",

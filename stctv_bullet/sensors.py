@@ -101,7 +101,8 @@ class Encoder:
     ``ceil(max_window / period) + 1`` reads in a ring buffer, one slot per tick. A window of
     ``w`` seconds is the smallest whole number of periods ``n`` with ``n period >= w`` (within
     :data:`WINDOW_TOLERANCE`); early in a run, while fewer than ``n`` periods have passed, the
-    first reading stands in for the missing one. Before the second read the estimate is 0.
+    first reading stands in for the missing one. Before the second read the estimate is the
+    initial speed.
 
     The parameters and the angles may be floats (one run) or arrays of one value per run (a
     batch): the arithmetic is the same.

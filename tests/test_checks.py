@@ -149,14 +149,16 @@ def test_a_check_of_rows_the_driver_set_fails_with_its_reason(tmp_path: Path, ca
                  "--check", "settling_time<=1"]) == 2
     assert "asks for no torque, which the controller cannot trim" in capsys.readouterr().err
     assert not (tmp_path / "zero").exists()
-    # the demands the rows have: a step to 0 at t = 0, or one after the last row, is none
-    for steps in ("[[0.0, 0.0]]", "[[9.0, 5000.0]]"):
+    # the demands the rows have: a step to 0 at t = 0 is none; one after the last row is
+    # refused for itself (it would change no torque the run applies)
+    for steps, words in (("[[0.0, 0.0]]", "asks for no torque"),
+                         ("[[9.0, 5000.0]]", "after the last torque the run applies")):
         start = "10000.0" if steps == "[[0.0, 0.0]]" else "0.0"
         assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--out",
                      str(tmp_path / "zero"), "--set", f"driver.torque={start}",
                      "--set", f"driver.steps={steps}", "--set", "scenario.duration=2.0",
                      "--check", "in_band_share>=0.5"]) == 2, steps
-        assert "asks for no torque" in capsys.readouterr().err
+        assert words in capsys.readouterr().err
     # a step to a demand within the run has rows to judge
     assert main(["run", "accel_frozen_snow", "--engine", "analytic", "--out",
                  str(tmp_path / "later"), "--set", "driver.torque=0.0",

@@ -444,6 +444,16 @@ ERROR_CASES = [
      ["step 1 is at -1 s; allowed: times >= 0 s"]),
     ("steps-not-pairs", "[driver]\nsteps = [1.0, 2.0]\n", "driver.steps",
      ["expected an array of 2 numbers"]),
+    # the last row's command is never applied: a step there changes that row's metrics alone
+    ("steps-at-the-end", "[scenario]\nduration = 2\n[driver]\nsteps = [[2.0, 1.0]]\n",
+     "driver.steps", ["step 1 is at 2 s, after the last torque the run applies (at 1.999 s",
+                      "allowed: times up to 1.999 s"]),
+    ("steps-after-the-end", "[scenario]\nduration = 2\n[driver]\nsteps = [[9.0, 1.0]]\n",
+     "driver.steps", ["step 1 is at 9 s"]),
+    # a start at 0 that steps up drives: the target's sign is checked against the step
+    ("slip-sign-drive-by-step", ("[driver]\ntorque = 0\nsteps = [[0.5, 10000.0]]\n"
+                                 "[controller]\nslip_target = -0.2\n"), "controller.slip_target",
+     ["contradicts the driving demand driver.steps step 1 = 10000 > 0"]),
 ]
 
 
@@ -840,6 +850,17 @@ def test_later_demands_are_written_and_read_back() -> None:
     assert reloaded(scenario) == scenario
     assert [scenario.driver.torque_at(t) for t in (0.0, 0.999, 1.0, 2.4, 2.5, 9.0)] == [
         3000.0, 3000.0, 10000.0, 10000.0, 4000.0, 4000.0]
+
+
+def test_a_step_at_the_last_applied_torque_and_a_coast_load() -> None:
+    """The step bound is the last row whose command is applied, not one period short of it;
+    a run with no demand off zero (a coast) has no side for its target to contradict."""
+    from stctv_bullet.scenario import check_scenario
+
+    check_scenario(scenario_from_dict({"scenario": {"duration": 2.0},
+                                       "driver": {"steps": [[1.999, 1.0]]}}))
+    check_scenario(scenario_from_dict({"driver": {"torque": 0.0, "steps": [[1.0, 0.0]]},
+                                       "controller": {"slip_target": -0.2}}))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
