@@ -260,7 +260,8 @@ class ControllerParams:
     slip_target: float | str = 0.2
     #: Reaching rate of the sliding surface (m/s^2). Paper: 16 000.
     eta: float = 16_000.0
-    #: Boundary-layer bandwidth (1/s). Paper: 8.
+    #: Boundary-layer bandwidth (1/s). Paper: 8. Inside the layer S' = -lam S; 0 leaves the
+    #: law its model's torque alone (kbar = lam Phi = 0: no feedback on S).
     lam: float = 8.0
     #: Initial boundary-layer thickness (m/s). 0: the layer grows from nothing as the run
     #: starts (PHYSICS section 6 gives Phi' + lam Phi = eta and no initial value).

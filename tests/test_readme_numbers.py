@@ -197,7 +197,12 @@ def test_the_lam_sweep_ranked_by_the_control_effort() -> None:
     base = shipped("accel_frozen_snow")
     lams = (2, 4, 8, 16, 32, 64)
     result = run_batch([replace(base, controller=replace(base.controller, lam=float(lam)))
-                        for lam in lams])
+                        for lam in (*lams, 0)])
+    # lam = 0, the model's torque alone, still holds the band: the model is the plant's own
+    no_feedback = result.summaries.pop()
+    assert no_feedback["in_band_share"] == 1.0
+    assert no_feedback["slip_error_rms"] > 1.9 * result.summaries[2]["slip_error_rms"]
+    says(f"it still holds the band, at twice the error ({no_feedback['slip_error_rms']:.5f})")
     for lam, m in zip(lams, result.summaries):
         assert m["in_band_share"] == 1.0
         rate = f"{m['torque_rate_rms']:,.0f}".replace(",", " ")
@@ -211,6 +216,25 @@ def test_the_lam_sweep_ranked_by_the_control_effort() -> None:
     says(f"torque's rms rate is {100 * min(rates):.0f}-{100 * max(rates):.0f} % of the rate limit")
     ideal = analytic_run("accel_frozen_snow", True).summary()
     says(f"With ideal sensors the same run's torque rate is {ideal['torque_rate_rms']:.1f} N m/s.")
+
+
+@pytest.mark.slow
+def test_no_feedback_loses_the_braking() -> None:
+    """lam = 0, the model's torque alone, never gets the braking into the band, and 2/s is
+    slow to: it is the braking that ranks the gains."""
+    from stctv_bullet.batch import run_batch
+
+    base = shipped("brake_frozen_snow")
+    lams = (0.0, 2.0, 8.0)
+    brake = dict(zip(lams, run_batch([replace(base, controller=replace(base.controller, lam=lam))
+                                      for lam in lams]).summaries))
+    assert brake[0.0]["stop_distance"] is None and brake[0.0]["in_band_share"] == 0.0
+    says(f"lam = 0 never gets into the band (in band {brake[0.0]['in_band_share']:.3f}, "
+         f"{brake[0.0]['final_speed']:.2f} m/s left after {base.run.duration:g} s)")
+    assert brake[2.0]["settling_time"] > 3 * brake[8.0]["settling_time"]
+    says(f"2/s settles in {brake[2.0]['settling_time']:.2f} s and stops in "
+         f"{brake[2.0]['stop_distance']:.2f} m, 8/s settles in {brake[8.0]['settling_time']:.2f} s "
+         f"and stops in {brake[8.0]['stop_distance']:.2f} m")
 
 
 def test_the_control_effort_on_both_engines() -> None:
