@@ -405,7 +405,15 @@ class StateEstimator:
         ``"acceleration"`` or ``"model"`` (module docstring).
     sensors : SensorParams
         With ``ideal = True`` the ground speed passes through unfiltered; the accelerometer's
-        offset is estimated either way.
+        offset is estimated either way (on the multibody it is the pitch's g sin(pitch)).
+        Its filter reads the start's quadrature error as an offset (the slip builds within
+        milliseconds, faster than a trapezoid of two readings follows): ~2e-3 m/s^2 over the
+        first 0.3 s of the shipped acceleration, 25 N of H, and S falls at 5.7/s there for
+        lam = 8/s. A filter time of 1e9 s holds the offset at 0 and shows the law's own
+        S' = -lam S on the paper's plant (tests/test_controller.py); on the multibody the
+        offset is needed. (A radar gain of 1 for the ideal radar left 6e-5 m/s^2 at the start
+        but learnt the pitch over 10 s: the multibody's slip error rms rose from 0.0029 to
+        0.0074.)
     vehicle, terrain :
         The controller's model of the vehicle and the ground (:func:`believed_terrain`).
     period : float

@@ -399,3 +399,35 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
         # by its last bit: one spacing of the float at that torque (9e-13 N m at 5 kN m)
         assert np.all(np.abs(run["torque"] - paper["torque"]) <= np.spacing(
             np.abs(paper["torque"])))
+
+
+
+def _start_decay_rate(lam: float, speed_filter_time: float) -> float:
+    """-d ln S / dt (1/s) over 0.03-0.25 s of the shipped acceleration with ideal sensors."""
+    from stctv_bullet.runner import run_scenario
+
+    base = shipped("accel_frozen_snow")
+    scenario = replace(base, sensors=replace(base.sensors, ideal=True,
+                                             speed_filter_time=speed_filter_time),
+                       controller=replace(base.controller, lam=lam),
+                       run=replace(base.run, duration=0.3))
+    columns = run_scenario(scenario, "analytic").trajectory.as_dict()
+    t, s = columns["t"], columns["s"]
+    window = (t > 0.03) & (t < 0.25)
+    assert np.all(s[window] > 0.0)  # past the overshoot, on one side of the surface
+    return -float(np.polyfit(t[window], np.log(s[window]), 1)[0])
+
+
+@pytest.mark.parametrize("lam", [4.0, 8.0, 16.0, 32.0])
+def test_in_the_closed_loop_the_sliding_variable_decays_at_lam(lam: float) -> None:
+    """Inside the boundary layer the law makes S' = -lam S: on the paper's plant with ideal
+    sensors and the offset filter held still (a filter time of 1e9 s), ln S falls at lam
+    within 2 % over the start (the torque is off its rate limit there)."""
+    assert _start_decay_rate(lam, 1e9) == pytest.approx(lam, rel=0.02)
+
+
+def test_the_offset_filter_reads_the_start_as_an_offset() -> None:
+    """With the default filter (0.1 s) the start's quadrature error (the slip builds within
+    milliseconds, faster than a trapezoid of two readings follows) is read as an offset of
+    ~2e-3 m/s^2, and S falls more slowly than lam: the estimator's transient, as documented."""
+    assert 0.6 * 8.0 < _start_decay_rate(8.0, 0.1) < 0.8 * 8.0
