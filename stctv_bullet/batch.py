@@ -82,6 +82,7 @@ from .results import (
     RATE_LIMIT_TOLERANCE,
     ROLLBACK_SPEED,
     STOP_SPEED,
+    Announcer,
     atomic_write_text,
     format_number,
     json_text,
@@ -1271,8 +1272,11 @@ def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]
                     grid: Mapping[str, Sequence[object]] | None = None,
                     on_written: Callable[[Path], None] | None = None) -> Path:
     """Write :func:`sweep_csv_text` to ``path`` and :func:`sweep_document` beside it
-    (:func:`sweep_document_path`), each atomically; return the CSV's path. ``on_written`` is
-    called with each file once it is written (so that a stop between the two is told).
+    (:func:`sweep_document_path`), each atomically; return the CSV's path. A previous
+    sweep's two files are removed first, so that a stop between the two never leaves one
+    sweep's table beside another's document. ``on_written`` is called with each file once it
+    is written (so that a stop between the two is told); if it fails itself (a closed
+    stdout), the document is written first and its error raised then.
 
     Parameters
     ----------
@@ -1292,12 +1296,14 @@ def write_sweep_csv(rows: Sequence[tuple[Mapping[str, object], Mapping[str, Any]
     if path.suffix.lower() == ".json":
         raise ValueError(f"{path}: a sweep's table is a CSV, beside which a .json says what it "
                          "is; give another suffix")
-    atomic_write_text(path, sweep_csv_text(rows, checks_failed))
-    if on_written is not None:
-        on_written(path)
     document = sweep_document_path(path)
+    done = Announcer(on_written)
+    for stale in (path, document):
+        stale.unlink(missing_ok=True)
+    atomic_write_text(path, sweep_csv_text(rows, checks_failed))
+    done(path)
     atomic_write_text(document,
                       json_text(sweep_document(rows, engine, scenario, source, checks, grid)))
-    if on_written is not None:
-        on_written(document)
+    done(document)
+    done.finish()
     return path

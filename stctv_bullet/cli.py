@@ -28,6 +28,7 @@ from .results import (
     FINISHED_STATUSES,
     METRIC_LABELS,
     METRIC_UNITS,
+    Announcer,
     atomic_write_text,
     format_number,
     json_text,
@@ -640,15 +641,20 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     curves = [TerrainCurve(entry["label"], columns["slip"], columns[entry["columns"][0]],
                            entry["peak_slip"], entry["peak_traction_ratio"], entry["slip_target"])
               for entry in entries]
+    # The last command's files go first: a stop half-way never leaves them beside these.
+    for stale in (csv_path, json_path, png_path):
+        stale.unlink(missing_ok=True)
+    done = Announcer(_say_written)
     # The figure first: what can fail on the user's words fails before any file is written.
     plot_terrain(curves, png_path, _terrain_title(grounds))
     lines = [",".join(columns)]
     lines += [",".join(format_number(value) for value in row) for row in zip(*columns.values())]
-    _say_written(png_path)
+    done(png_path)
     atomic_write_text(csv_path, "\n".join(lines) + "\n")
-    _say_written(csv_path)
+    done(csv_path)
     atomic_write_text(json_path, json_text(document))
-    _say_written(json_path)
+    done(json_path)
+    done.finish()
     for entry, ground in zip(entries, grounds):
         if len(entries) > 1:
             print(f"{entry['label']}: columns {', '.join(entry['columns'])}")
@@ -829,7 +835,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     failed = [failed_checks(summary, checks) for _, summary in rows] if checks else None
 
     def say_written(written: Path) -> None:
-        runs = f" ({len(rows)} runs on the {args.engine} engine)" if written == out else ""
+        count = f"{len(rows)} run" + ("s" if len(rows) != 1 else "")
+        runs = f" ({count} on the {args.engine} engine)" if written == out else ""
         print(f"wrote {written}{runs}", flush=True)
 
     write_sweep_csv(rows, out, args.engine, failed, scenario=str(name), source=path.name,

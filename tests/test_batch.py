@@ -291,6 +291,15 @@ def test_sweep_csv_has_one_row_per_combination(tmp_path) -> None:
     assert batch.sweep_document_path(tmp_path / "eta0.5") == tmp_path / "eta0.5.json"
     with pytest.raises(ValueError, match="a sweep's table is a CSV"):
         write_sweep_csv(rows, tmp_path / "s.JSON")
+    # a closed stdout (the announcement fails): both files are this sweep's, then the error
+    (tmp_path / "again.json").write_text('{"runs": 99}')
+
+    def closed(_: object) -> None:
+        raise BrokenPipeError
+
+    with pytest.raises(BrokenPipeError):
+        write_sweep_csv(rows[:1], tmp_path / "again.csv", on_written=closed)
+    assert json.loads((tmp_path / "again.json").read_text())["runs"] == 1
     assert (document["runs"], document["status"]) == (4, {"completed": 4})
     assert (document["scenario"], document["checks"]) == ("brake_frozen_snow", ["final_speed<=20"])
     assert next(iter(csv.DictReader(lines)))["status"] == "completed"

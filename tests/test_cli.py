@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, analytic_run
+from stctv_bullet import cli
 from stctv_bullet.cli import main
 from stctv_bullet.results import COLUMN_UNITS, read_csv
 
@@ -89,7 +90,8 @@ def _terrain_output(folder: Path) -> tuple[dict[str, np.ndarray], dict]:
     return columns, json.loads((folder / "terrain.json").read_text())
 
 
-def test_terrain_curves_of_several_grounds_are_each_ground_alone(tmp_path: Path) -> None:
+def test_terrain_curves_of_several_grounds_are_each_ground_alone(tmp_path: Path,
+                                                                monkeypatch) -> None:
     """Two presets in one table: each one's columns are its own curve's, bit for bit, and the
     JSON's figures are the curve's (the peak above every tabled point, its ratio at slip 1 the
     table's last row)."""
@@ -97,6 +99,16 @@ def test_terrain_curves_of_several_grounds_are_each_ground_alone(tmp_path: Path)
     assert main(["terrain", "frozen_snow", "snow_literature", "--out", str(tmp_path / "both")]) == 0
     alone, _ = _terrain_output(tmp_path / "alone")
     both, document = _terrain_output(tmp_path / "both")
+    # into the same folder with a closed stdout: every file is the new command's, none the last
+    with monkeypatch.context() as patch:
+        def closed(_: object) -> None:
+            raise BrokenPipeError
+
+        patch.setattr(cli, "_say_written", closed)
+        assert main(["terrain", "frozen_snow", "--out", str(tmp_path / "both")]) != 0
+    columns, again = _terrain_output(tmp_path / "both")
+    assert [entry["label"] for entry in again["grounds"]] == ["frozen_snow"]
+    assert list(columns) == ["slip", "traction_ratio", "traction"]
     assert list(both) == ["slip", "traction_ratio_1", "traction_1", "traction_ratio_2", "traction_2"]
     np.testing.assert_array_equal(both["traction_ratio_2"], alone["traction_ratio"])
     np.testing.assert_array_equal(both["traction_2"], alone["traction"])
