@@ -43,6 +43,8 @@ from typing import Any
 from stctv_bullet.params import (
     CONTACT_PRESSURES,
     ESTIMATORS,
+    REST_SMOOTHING_SPEED,
+    SLIP_SPEED_FLOOR,
     TERRAIN_PRESETS,
     TRACK_SHEARS,
     VEHICLE_PRESETS,
@@ -57,7 +59,7 @@ from stctv_bullet.params import (
     TerrainParams,
     VehicleParams,
 )
-from stctv_bullet.plants.analytic import substeps_at_rest
+from stctv_bullet.plants.analytic import PlantModel, substeps_at_rest
 from stctv_bullet.terrain import has_traction_peak
 
 __all__ = [
@@ -1152,6 +1154,23 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         rate = substeps_at_rest(vehicle, ground, dt) / dt
         if not rate <= per_second:  # a NaN too
             per_second, stiffest = rate, table
+    # The sprocket friction's fade-in at rest (Tw0 tanh(vt / 0.1)) is the stiffer, where the
+    # friction outweighs the traction's slope: a smaller tw0 is what helps.
+    friction_stiffness = vehicle.friction_rate / REST_SMOOTHING_SPEED
+    traction_stiffness = (PlantModel(vehicle, dict(grounds)[stiffest]).slip_stiffness
+                          / SLIP_SPEED_FLOOR * (1.0 / vehicle.mass + vehicle.b2)
+                          if per_second > MAX_SUBSTEPS_PER_SECOND else math.inf)
+    if per_second > MAX_SUBSTEPS_PER_SECOND and not friction_stiffness < traction_stiffness:
+        raise ScenarioError(
+            source,
+            f"{vehicle.tw0:g} N m of sprocket friction, fading in over "
+            f"{REST_SMOOTHING_SPEED:g} m/s of track speed, makes the track at rest so stiff "
+            f"that it needs {per_second:.3g} RK4 substeps per simulated second; allowed: at "
+            f"most {MAX_SUBSTEPS_PER_SECOND:.3g} (a smaller tw0, or a larger jw)",
+            "vehicle",
+            "tw0",
+            related=("jw", "r"),
+        )
     if per_second > MAX_SUBSTEPS_PER_SECOND:
         # The stiffness is the traction's slope over the inertias 1/M + r^2 / (2 Jw): name the
         # one that dominates, as making it heavier is what helps.

@@ -1199,6 +1199,12 @@ class TerrainModel:
         """``0.5 rho Cd A`` (kg/m): the air drag is this times ``va |va|``."""
         return self._resistance_terms[2]
 
+    @property
+    def resistance_at_rest(self) -> Number:
+        """``Rc + 222 m_t`` (N): the ground and running-gear resistance that fades in as
+        ``tanh(va / 0.1)`` off rest, its steepest slope there this over 0.1 m/s."""
+        return self._resistance_terms[0]
+
     def slip_and_denominator(self, va: Number, vt: Number,
                              abs_va: Number | None = None) -> tuple[Number, Number]:
         """Slip ratio (-) and the speed it is referred to, ``max(|va|, |vt|, v_floor)`` (m/s).

@@ -343,3 +343,22 @@ def test_the_defaults_are_the_reference_model_s() -> None:
         8.0, 16_000.0, 0.2, 10_000.0, 100_000.0)
     initial = shipped("accel_frozen_snow").initial
     assert (initial.va, initial.vt, initial.torque) == (0.0, 0.0, 5_800.0)
+
+
+def test_a_friction_above_the_drive_holds_the_track_at_its_creep_speed() -> None:
+    """3e6 N m of sprocket friction against 5 800 N m: the track creeps at the speed where
+    the fading friction Tw0 tanh(vt / 0.1) meets the drive, 0.1 atanh(T / Tw0) = 1.93e-4 m/s
+    (less the traction's small share), and no faster. The friction's fade-in is 30 times
+    stiffer than the traction's slope at rest; with substeps for the traction alone RK4 rang
+    and spun the track up to 24 m/s."""
+    from stctv_bullet.runner import run_scenario
+
+    base = shipped("accel_frozen_snow_no_tc", ideal=True)
+    tw0 = 3e6
+    scenario = replace(base, vehicle=replace(base.vehicle, tw0=tw0),
+                       run=replace(base.run, duration=0.3))
+    columns = run_scenario(scenario, "analytic").trajectory.as_dict()
+    creep = 0.1 * np.arctanh(base.initial.torque / tw0)
+    assert np.all(columns["vt"] <= creep)
+    assert columns["vt"][-1] == pytest.approx(creep, rel=1e-3)
+    assert np.all(np.diff(columns["vt"]) >= 0.0)  # no ringing

@@ -49,6 +49,16 @@ def changed(scenario: Scenario, **tables: dict) -> Scenario:
     return scenario
 
 
+def shortened(scenario: Scenario, duration: float) -> Scenario:
+    """The scenario cut to ``duration`` (s), without its demand steps past the new end (which
+    a scenario check refuses: they would change no torque the run applies)."""
+    last = (math.floor(duration / scenario.run.control_period + 1e-9) - 1) \
+        * scenario.run.control_period
+    return changed(scenario, run=dict(duration=duration),
+                   driver=dict(steps=tuple(step for step in scenario.driver.steps
+                                           if step[0] <= last)))
+
+
 def mixed_runs(ideal: bool) -> list[Scenario]:
     """Driving and braking, controller on and off, "peak" targets, both estimators, varied
     vehicle, terrain, gains, initial state and seeds: every lane differs in several ways."""
@@ -404,9 +414,8 @@ def test_worker_processes_compute_the_same_bits_as_one_process(monkeypatch) -> N
     """Runs of two time bases and both sensor kinds, shared among three processes (each
     slice cutting across the groups), give the very summaries and trajectories of one process."""
     monkeypatch.setattr(batch, "MIN_RUNS_PER_WORKER", 2)
-    short = dict(duration=0.6)
-    realistic = [changed(s, run=short) for s in mixed_runs(False)]
-    ideal = [changed(s, run=dict(duration=0.4)) for s in mixed_runs(True)[:4]]
+    realistic = [shortened(s, 0.6) for s in mixed_runs(False)]
+    ideal = [shortened(s, 0.4) for s in mixed_runs(True)[:4]]
     runs = realistic[:5] + ideal + realistic[5:]  # slices of 4: the second and third mix groups
     here = run_batch(runs, trajectories=True, workers=1)
     seen: list[float] = []

@@ -367,10 +367,14 @@ def test_eta_acts_only_where_the_surface_leaves_the_layer() -> None:
     for run in runs[:3]:
         # S inside the layer on every row after the first (Phi0 = 0 at t = 0)
         assert np.all(np.abs(run["s"][1:]) <= run["phi"][1:])
-        # the same bits with ideal sensors (README; here the first second, the whole 5 s run
-        # measured so too); lam Phi S / Phi rounds as lam S
+        # the same bits of speed (README; here the first second, the whole 5 s run measured so
+        # too); the torque to its last bit, where lam Phi S / Phi rounds unlike lam S
         assert np.array_equal(run["va"], runs[1]["va"])
-        assert np.array_equal(run["torque"], runs[1]["torque"])
+        assert np.array_equal(run["slip"], runs[1]["slip"])
+        off = run["torque"] != runs[1]["torque"]
+        assert np.count_nonzero(off) <= 3
+        assert np.all(np.abs(run["torque"] - runs[1]["torque"])
+                      <= np.spacing(np.abs(runs[1]["torque"])))
     thin = runs[3]
     assert np.any(np.abs(thin["s"][1:]) > thin["phi"][1:])
     assert np.max(np.abs(thin["slip"] - runs[1]["slip"])) > 1e-3

@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..params import Scenario, TerrainChange, VehicleParams
+from ..params import REST_SMOOTHING_SPEED, Scenario, TerrainChange, VehicleParams
 from ..terrain import Number, TerrainCrossing, TerrainModel, TerrainParams, _denominator
 from .base import PlantDivergence, PlantState
 
@@ -77,8 +77,8 @@ class PlantModel:
     """
 
     __slots__ = ("terrain", "crossing", "xp", "mass", "r", "b2", "b3", "grade_acceleration",
-                 "slip_stiffness", "drag_stiffness", "_friction_rate", "_stiffness_before",
-                 "_stiffness_after")
+                 "slip_stiffness", "drag_stiffness", "fade_stiffness", "_friction_rate",
+                 "_stiffness_before", "_stiffness_after")
 
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None,
                  terrain_change: TerrainChange | None = None) -> None:
@@ -111,6 +111,11 @@ class PlantModel:
         #: d(drag / M)/d|va| per unit speed, 2 (0.5 rho Cd A) / M (1/m): the drag's stiffness,
         #: |va| times this, which only a very light vehicle with a large front feels.
         self.drag_stiffness = 2.0 * self.terrain.drag_coefficient / self.mass
+        #: The steepest rates (1/s) of the resistance's and the sprocket friction's fade in at
+        #: rest, ``(R_rest / M + Tw0 r / Jw) / 0.1 m/s``: 6 1/s for the M113 beside the
+        #: traction's 3 378, and what a stiff friction (Tw0 = 1e8 N m) needs substeps for.
+        self.fade_stiffness = ((self.terrain.resistance_at_rest / self.mass + self._friction_rate)
+                               / REST_SMOOTHING_SPEED)
 
     def slip_stiffness_at(self, distance: Number | None) -> Number:
         """dH/di at zero slip (N) of the ground under the contact after travelling
@@ -257,7 +262,9 @@ def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel,
     within |lambda h| <= :data:`RK4_STABLE_STEP`, so a 1 ms step takes two substeps below
     D = 0.169 m/s and one, the plain fixed-step RK4, from there on. The air drag's own
     rate ``2 (0.5 rho Cd A) |va| / M`` is added (an upper bound of the sum's): 5e-2 1/s for
-    the M113 at 100 m/s, 1e4 1/s for a 10 kg vehicle with 100 m^2 of front, which it needs.
+    the M113 at 100 m/s, 1e4 1/s for a 10 kg vehicle with 100 m^2 of front, which it needs;
+    and the steepest rate of the resistance's and the friction's fade-in at rest,
+    :attr:`PlantModel.fade_stiffness`: 6 1/s for the M113, 1e5 1/s for 3e6 N m of friction.
     Where the ground changes, dH/di is that of the ground under the contact after
     ``distance`` (m; :meth:`PlantModel.slip_stiffness_at`; None: the stiffer of the two).
     """
@@ -265,7 +272,7 @@ def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel,
     abs_va = xp.abs(va)
     denominator = _denominator(abs_va, xp.abs(vt), xp)
     rate = (model.slip_stiffness_at(distance) / denominator * (1.0 / model.mass + model.b2)
-            + model.drag_stiffness * abs_va)
+            + model.drag_stiffness * abs_va + model.fade_stiffness)
     if xp is np:
         return np.maximum(np.ceil(rate * h / RK4_STABLE_STEP), 1.0)
     substeps = rate * h / RK4_STABLE_STEP
