@@ -9,8 +9,10 @@ import json
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -864,6 +866,25 @@ def test_a_closed_stdout_ends_quietly() -> None:
         os.close(write_end)
     assert proc.stderr == ""
     assert proc.returncode == EXIT_BROKEN_PIPE
+
+
+def test_a_ctrl_c_while_the_command_loads_is_one_line() -> None:
+    """Loading the command takes ~0.3 s (numpy, the plants) before its own handling of a
+    Ctrl-C: one sent 0.1 s in printed the import's traceback. Now one line and 128 + 2 (or,
+    on a machine slower to start, the interpreter's own death by the signal, silent)."""
+    proc = subprocess.Popen([sys.executable, "-m", "stctv_bullet", "list"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert "Traceback" not in err
+    if proc.returncode == 130:
+        loaded = ("error: interrupted by signal 2; the files written before it, if any, are "
+                  "listed above, each whole; no other was written\n")  # the command's own line
+        assert err in ("error: interrupted by signal 2 while starting; no file was written\n",
+                       loaded)
+    else:
+        assert (proc.returncode, err) in ((-signal.SIGINT, ""), (0, ""))
 
 
 def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypatch,
