@@ -177,9 +177,16 @@ def parse_check(text: str, units: Mapping[str, str]) -> Check:
         fraction = "a share from 0 to 1"
     else:
         fraction = ""
+    share = name.partition(".")[0] in SHARES
     if percent:
         bound /= 100.0
-    elif fraction and abs(bound) > 1.0:
+    if share and percent and not 0.0 <= bound <= 1.0:
+        raise CheckError(f"--check {text!r}: {name} is a share from 0 to 1 (0 % to 100 %), "
+                         f"which {bound_text} is outside of")
+    if share and not percent and bound < 0.0:
+        raise CheckError(f"--check {text!r}: {name} is a share from 0 to 1, which "
+                         f"{bound_text} is outside of")
+    if not percent and fraction and abs(bound) > 1.0:
         raise CheckError(f"--check {text!r}: {name} is {fraction}, so {bound_text} would be "
                          f"{100 * bound:g} %; write {format_number(bound / 100)} or "
                          f"{bound_text}%")

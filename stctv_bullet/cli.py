@@ -105,11 +105,17 @@ def find_scenario_file(name: str, note: bool = True) -> Path:
     """
     from .scenario import SCENARIO_DIR, ScenarioError, find_scenario
 
+    if not name.strip():  # Path("") is the working folder
+        raise CliError("the scenario is empty; give a scenario's .toml file or its name "
+                       "(stctv-bullet list shows them)")
     try:
         path = find_scenario(name)
     except ScenarioError as err:
         # Only when the lookup fails: a folder in the working directory may share a
         # scenario's name.
+        if Path(name).exists() and not Path(name).is_dir():  # a device, a pipe
+            raise CliError(f"{name}: is not a regular file; give a scenario's .toml file or "
+                           "its name (stctv-bullet list shows them)") from None
         if Path(name).is_dir():
             raise CliError(f"{name}: is a folder, not a scenario file; give a scenario's .toml "
                            "file or its name (stctv-bullet list shows them)") from None
@@ -704,7 +710,10 @@ def cmd_list(args: argparse.Namespace) -> int:
         print("shipped scenarios:" if folder.resolve() == SCENARIO_DIR
               else f"scenarios in {folder} (looked up first):")
         for name, description in scenarios:
-            print(f"  {name:<28} {description}")
+            # a line each: a break, a tab or a right-to-left mark in a file's text escaped
+            shown = "".join(char if char.isprintable() else char.encode("unicode_escape").decode()
+                            for char in description)
+            print(f"  {name:<28} {shown}")
     print("terrain presets:")
     vehicle = VEHICLE_PRESETS["m113"]
     for name, terrain in TERRAIN_PRESETS.items():
@@ -999,6 +1008,7 @@ class _OneLineParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the command line."""
+    from .bench import MAX_BATCH_SETS, MAX_REPEAT
     from .runner import ENGINES
 
     parser = _OneLineParser(
@@ -1018,7 +1028,8 @@ def build_parser() -> argparse.ArgumentParser:
     def check_arg(p: argparse.ArgumentParser, example: str) -> None:
         p.add_argument("--check", action="append", default=[], metavar="NAME<=NUMBER",
                        help=f"exit 4 unless the result meets it, e.g. --check {example}; "
-                            "<=, >=, <, >, and abs(NAME)")
+                            "<=, >=, <, >, and abs(NAME); the number in the quantity's unit "
+                            "(the summary's), a share or fraction also in %%")
 
     p_run = sub.add_parser("run", help="run a scenario on one engine")
     scenario_args(p_run, "results/<scenario>/")
@@ -1090,10 +1101,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench = sub.add_parser("bench", help="benchmark both engines (not a test)")
     p_bench.add_argument("--out", help="JSON file to write the figures to")
     p_bench.add_argument("--repeat", type=int, default=5,
-                         help="runs per figure, of which the median is taken (default 5; the "
-                              "engine figures take max(3, repeat // 2))")
+                         help="runs per figure, of which the median is taken (default 5, "
+                              f"at most {MAX_REPEAT}; the engine figures take max(3, "
+                              "repeat // 2))")
     p_bench.add_argument("--batch-sets", type=int, default=1000,
-                         help="parameter sets of the batch figure (default 1000)")
+                         help="parameter sets of the batch figure (default 1000, at most "
+                              f"{MAX_BATCH_SETS})")
     p_bench.set_defaults(func=cmd_bench)
 
     p_list = sub.add_parser("list", help="list scenarios, presets and engines")
@@ -1111,6 +1124,11 @@ def _send_stdout_to_devnull() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, fd)
     os.close(devnull)
+
+
+def _one_line(message: object) -> str:
+    """An error's text on one line: a path with a line break in it shows it as ``\\n``."""
+    return str(message).replace("\r", "\\r").replace("\n", "\\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -1135,13 +1153,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         _send_stdout_to_devnull()
         return EXIT_BROKEN_PIPE
     except CliError as err:
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {_one_line(err)}", file=sys.stderr)
         return err.status
     except ScenarioError as err:  # a check the commands do not make ahead of the run's own
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {_one_line(err)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except WorkerProcessDied as err:
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {_one_line(err)}", file=sys.stderr)
         return EXIT_DIVERGED
     except OSError as err:  # the output checked writable before the run, and then not
         reason = err.strerror or str(err)
@@ -1151,7 +1169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:  # standard output (a full device): the files were written all the same
             message = f"cannot write the command's output ({reason})"
         try:
-            print(f"error: {message}", file=sys.stderr)
+            print(f"error: {_one_line(message)}", file=sys.stderr)
         except OSError:
             pass
         return EXIT_CANNOT_WRITE

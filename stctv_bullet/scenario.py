@@ -1268,6 +1268,7 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "allowed: slip_target > 0 when driving (or \"peak\")",
                 "controller",
                 "slip_target",
+                related=("driver.torque", "driver.steps"),
             )
         if demand < 0 and not target < 0:
             raise ScenarioError(
@@ -1276,6 +1277,7 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "allowed: slip_target < 0 when braking (or \"peak\")",
                 "controller",
                 "slip_target",
+                related=("driver.torque", "driver.steps"),
             )
 
 

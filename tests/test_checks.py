@@ -331,3 +331,9 @@ def test_a_bound_in_per_cent_and_the_relative_differences_trap() -> None:
     for text in ("in_band_share>=95", "rate_limited_share.bullet<=50"):
         with pytest.raises(CheckError, match=r"is a share from 0 to 1, so \d+ would be"):
             parse_check(text, {**run_names(), **names})
+    # and in per cent from 0 % to 100 %, never below 0 (950% or -5% could never fail or pass)
+    for text in ("in_band_share>=950%", "in_band_share<=-5%", "in_band_share>=-0.5",
+                 "rate_limited_share.bullet<=101%"):
+        with pytest.raises(CheckError, match=r"is a share from 0 to 1.*which \S+ is outside"):
+            parse_check(text, {**run_names(), **names})
+    assert parse_check("in_band_share>=100%", run_names()).bound == 1.0

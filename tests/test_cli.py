@@ -225,6 +225,14 @@ def test_list(capsys) -> None:
         # argparse's own errors are one line too, naming the command's --help
         (["run", "--engine", "foo"], ["stctv-bullet run", "invalid choice: 'foo'",
                                       "stctv-bullet run --help"]),
+        (["run", ""], ["the scenario is empty"]),
+        (["run", os.devnull], [f"{os.devnull}: is not a regular file"]),
+        # the target contradicts the demand the --set made: that --set is named
+        (["run", "--set", "driver.torque=-5000"],
+         ["slip_target", "braking demand", "(from --set 'driver.torque=-5000')"]),
+        # a path with a line break in it: the break shown as \n, the message on one line
+        (["plot", "no\nsuch"], ["no\\nsuch: no such file or folder"]),
+        (["bench", "--out", "a\nb/"], ["--out a\\nb/: ends with a slash"]),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], words: list[str], tmp_path: Path,
@@ -895,6 +903,7 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
     (local / "mine.toml").write_text('[scenario]\ndescription = "my own case"\n')
     (local / "typo.toml").write_text('[scenario]\ndescription = "a typo"\n[controller]\netta = 1\n')
     (local / "light.toml").write_text('[scenario]\ndescription = "too light"\n[vehicle]\nmass = 1000.0\n')
+    (local / "two_lines.toml").write_text('[scenario]\ndescription = "one\\ntwo\\u202e"\n')
     (local / "accel_frozen_snow.toml").write_text(shipped_text)  # takes the shipped one's place
     monkeypatch.chdir(tmp_path)
     assert main(["list"]) == 0
@@ -910,6 +919,7 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
     assert rows["light"].split(None, 1)[1].startswith(
         "too light (not on bullet: [vehicle] mass: 1000 kg is less than the multibody's hull")
     assert "not on" not in rows["mine"] and "not on" not in rows["typo"]
+    assert rows["two_lines"].split(None, 1)[1] == "one\\ntwo\\u202e"  # a line each, escaped
     assert "shipped" in rows["accel_frozen_snow"]  # says it hides the shipped one
     assert sum(line.split()[:1] == ["accel_frozen_snow"] for line in lines) == 1
     assert "brake_frozen_snow" in rows
