@@ -30,8 +30,9 @@ PEAK = peak_slip(VehicleParams(), TERRAIN_PRESETS["frozen_snow"])
     ],
 )
 def test_reference_results(name: str, key: str, expected: float) -> None:
-    # The reference numbers are given to 3 significant figures; 1 % is the bound.
-    assert analytic_run(name, True).summary()[key] == pytest.approx(expected, rel=0.01)
+    # The reference numbers are given to one decimal: the run rounds to them (within half a
+    # unit of that decimal), tighter than the 1 %.
+    assert analytic_run(name, True).summary()[key] == pytest.approx(expected, abs=0.05)
 
 
 @pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])

@@ -276,6 +276,17 @@ def test_part_throttle_slip_is_compared_over_the_rows_the_law_is_on() -> None:
     expected = np.mean(np.abs(other.trajectory.column("slip") - reference.trajectory.column(
         "slip"))[late])
     assert comparison["slip_mean_abs_diff_after_1s"] == pytest.approx(expected, rel=1e-12)
+    # each metric side by side: the difference is other minus reference, relative to |reference|
+    ours, theirs = reference.summary(), other.summary()
+    compared = 0
+    for key, entry in comparison["metrics"].items():
+        a, b = ours[key], theirs[key]
+        assert (entry["analytic"], entry["bullet"]) == (a, b)
+        if isinstance(a, float) and isinstance(b, float):
+            assert entry["difference"] == b - a
+            assert entry["relative_diff"] == ((b - a) / abs(a) if a != 0.0 else None)
+            compared += entry["relative_diff"] is not None
+    assert compared >= 4  # final speed, distance, slips: the part throttle has few controlled rows
     brake = analytic_run("brake_frozen_snow", True)
     on = law_on_rows(brake.scenario, brake.trajectory.column("va_meas"))
     assert np.array_equal(on, brake.controlled)  # the shipped stop: the law sets every row on

@@ -166,6 +166,22 @@ def test_actuator_saturates_and_rate_limits() -> None:
     assert np.all(np.diff(out) <= 50.0 + 1e-9)
     assert max(out) == 1000.0
     assert act.apply(-1e6) == pytest.approx(950.0)
+    # and down to the brake's limit, -torque_max, no further
+    down = [act.apply(-1e6) for _ in range(45)]
+    assert np.all(np.diff(down) >= -50.0 - 1e-9)
+    assert min(down) == -1000.0 and down[-1] == -1000.0
+
+
+def test_a_brake_demand_past_the_limit_is_cut_to_it() -> None:
+    """The driver at -15 000 N m without the anti-lock: the torque the plant gets stops at
+    -torque_max (10 000 N m), so the stop is the shipped locked one's (37.03 m)."""
+    scenario = shipped("brake_frozen_snow_no_tc", ideal=True)
+    harder = replace(scenario, driver=replace(scenario.driver, torque=-15_000.0))
+    columns = run_closed_loop(harder, AnalyticPlant(harder), "analytic").trajectory.as_dict()
+    assert columns["torque"].min() == -scenario.controller.torque_max
+    assert columns["torque_cmd"].min() == -15_000.0  # what was asked, beside what was applied
+    shipped_run = analytic_run("brake_frozen_snow_no_tc", True)
+    assert columns["distance"][-1] == shipped_run.trajectory.as_dict()["distance"][-1]
 
 
 def test_control_period_holds_the_torque() -> None:
@@ -435,3 +451,36 @@ def test_the_offset_filter_reads_the_start_as_an_offset() -> None:
     milliseconds, faster than a trapezoid of two readings follows) is read as an offset of
     ~2e-3 m/s^2, and S falls more slowly than lam: the estimator's transient, as documented."""
     assert 0.6 * 8.0 < _start_decay_rate(8.0, 0.1) < 0.8 * 8.0
+
+
+@pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
+def test_every_rows_command_is_eq_4_or_5_of_its_own_estimates(name: str) -> None:
+    """Each row's command, recomputed by hand from the row's logged estimates (PHYSICS
+    section 6) and its layer thickness, which follows Phi' + lam Phi = eta from Phi0 = 0 in
+    closed form, Phi_k = eta / lam (1 - exp(-lam k T)); bounded by the driver (0..T_driver
+    driving, T_driver..0 braking) where the law is on. So the law takes this tick's Phi (0 at
+    the first: no switching), and the estimate the row shows."""
+    run = analytic_run(name, True)
+    c, scenario = run.trajectory.as_dict(), run.scenario
+    vehicle, law = scenario.vehicle, scenario.controller
+    i_d, period = law.slip_target, scenario.run.control_period
+    b2, b3 = vehicle.r ** 2 / (2.0 * vehicle.jw), vehicle.r / vehicle.jw
+    phi = law.eta / law.lam * -np.expm1(-law.lam * period * np.arange(len(c["t"])))
+    np.testing.assert_allclose(c["phi"], phi, rtol=1e-12, atol=1e-12)
+    s = (c["slip_meas"] - i_d) * np.maximum(np.maximum(np.abs(c["va_meas"]),
+                                                        np.abs(c["vt_meas"])), 0.1)
+    np.testing.assert_allclose(c["s"], s, rtol=1e-12, atol=1e-15)
+    g2 = b3 * vehicle.tw0 * np.tanh(c["vt_meas"] / 0.1)
+    braking = scenario.driver.torque < 0.0
+    accel_gain, switch_gain = ((1.0 + i_d), 1.0 / b3) if braking else (
+        1.0 / (1.0 - i_d), 1.0 / ((1.0 - i_d) * b3))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        switching = np.where(phi > 0.0, switch_gain * law.lam * phi
+                             * np.clip(s / phi, -1.0, 1.0), 0.0)
+    torque = (accel_gain * c["accel_est"] + g2 + b2 * c["traction_est"]) / b3 - switching
+    demand = scenario.driver.torque
+    bounded = np.clip(torque, demand, 0.0) if braking else np.clip(torque, 0.0, demand)
+    on = c["tc_active"] > 0
+    assert on.sum() > 0.8 * len(on)
+    np.testing.assert_allclose(c["torque_cmd"][on], bounded[on], rtol=1e-12, atol=1e-9)
+    assert switching[0] == 0.0 and c["phi"][0] == 0.0

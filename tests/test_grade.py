@@ -81,14 +81,14 @@ def test_eq2_on_a_slope_from_the_columns(name: str, grade: float) -> None:
 @pytest.mark.parametrize("grade", [TEN_PERCENT, -TEN_PERCENT])
 def test_energy_balance_on_a_slope(name: str, grade: float) -> None:
     """Work of the torques = change of kinetic and potential energy + losses (the potential
-    energy M g sin(grade) times the distance); within 1e-5, as on level ground (measured
+    energy M g sin(grade) times the distance); within 1e-6, as on level ground (measured
     3e-8 to 3.3e-7, the trapezoid rule on 1 ms rows against RK4's own steps)."""
     scenario = on_grade(shipped(name, True), grade, duration=3.0)
     cols = analytic(scenario).trajectory.as_dict()
     work, balance = energy_balance(cols, scenario.vehicle)
     potential = (scenario.vehicle.mass * GRAVITY * math.sin(math.radians(grade))
                  * (cols["distance"][-1] - cols["distance"][0]))
-    assert work == pytest.approx(balance + potential, rel=1e-5)
+    assert work == pytest.approx(balance + potential, rel=1e-6)
     assert abs(potential) > 1e-2 * abs(balance)  # the slope's share is not negligible
 
 

@@ -237,6 +237,7 @@ def test_no_feedback_loses_the_braking() -> None:
          f"and stops in {brake[8.0]['stop_distance']:.2f} m")
 
 
+@pytest.mark.bullet
 def test_the_control_effort_on_both_engines() -> None:
     bullet = bullet_run("accel_frozen_snow", False).summary()
     analytic = analytic_run("accel_frozen_snow", False).summary()
@@ -568,3 +569,16 @@ def test_the_sweep_check_example() -> None:
                         for settings, summary in rows)
     assert limited <= 0.6
     says(f"passes on all eight (the highest rate-limited share {limited:.3f}, seed {seed})")
+
+
+def test_the_brush_models_equivalent_lengths_below_the_peak() -> None:
+    """The first-order equivalent of the brush model's response to a small slip step (1e-5),
+    integral of (1 - r) over the belt's travel through the contact."""
+    from test_terrain import brush_step_response
+
+    length = shipped("accel_frozen_snow").vehicle.track_length
+    travel = np.linspace(0.0, length, 201)  # the integral to 2e-5 m
+    metres = [float(np.trapezoid(1.0 - brush_step_response(slip, 1e-5, travel), travel))
+              for slip in (0.02, 0.05, 0.10)]
+    says("equivalent shortens ({:.2f} m at 2 % slip on `frozen_snow`, {:.2f} m at 5 %, "
+         "{:.2f} m at 10 %)".format(*metres))

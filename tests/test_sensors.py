@@ -259,5 +259,30 @@ def test_each_encoder_reads_its_own_sprocket(ideal: bool) -> None:
         m = suite.read(PlantState(t=t, va=5.0, vt_left=10.0 * v.r, vt_right=20.0 * v.r,
                                   theta_left=10.0 * t, theta_right=20.0 * t, accel=0.0,
                                   traction=0.0, resistance=0.0, distance=0.0))
-    assert m.omega_left == pytest.approx(10.0, rel=0.05)
-    assert m.omega_right == pytest.approx(20.0, rel=0.05)
+    count = 2.0 * math.pi / SensorParams().encoder_counts / 0.01  # a count over 10 ms, rad/s
+    assert m.omega_left == pytest.approx(10.0, abs=count)
+    assert m.omega_right == pytest.approx(20.0, abs=count)
+
+
+@pytest.mark.parametrize(("omega", "ticks"), [(60.0, 10), (1.0, 13), (0.5, 25), (0.01, 100)])
+def test_the_encoder_window_is_the_shortest_that_spans_its_counts(omega: float,
+                                                                 ticks: int) -> None:
+    """n = ceil(min_counts / (|omega| counts_per_rad) / period), clipped to 10-100 periods:
+    4 counts of 2048 a turn take 12.3 ms at 1 rad/s, 24.5 ms at 0.5 (derived by hand)."""
+    encoder = Encoder(2048, 0.01, 0.1, 4, 0.001)
+    encoder.read(0.0, 0.0)
+    assert encoder.window_ticks(omega, 10_000) == ticks
+    assert encoder.window_ticks(omega, 7) == min(ticks, 7)  # no more periods than have passed
+
+
+def test_on_a_speed_ramp_the_encoder_lags_by_half_its_window() -> None:
+    """Counts over a window of n periods give the mean speed over it: on a ramp of alpha, the
+    speed of half a window before, omega - alpha n T / 2 (10 ms at speed: 0.1 rad/s behind at
+    20 rad/s^2). So fine a resolution (2^40 a turn) that the count's quantisation (6e-10
+    rad/s) is far below a period's lag (0.01 rad/s)."""
+    alpha, period = 20.0, 0.001
+    encoder = Encoder(2**40, 0.01, 0.1, 4, period, initial_speed=0.0)
+    for k in range(1001):
+        t = k * period
+        speed = encoder.read(t, 0.5 * alpha * t * t)
+    assert speed == pytest.approx(alpha * (1.0 - 0.5 * 10 * period), abs=1e-6)

@@ -440,7 +440,11 @@ def test_the_shear_historys_build_up_is_the_brush_models() -> None:
             closed = 1.0 - (1.0 - s[inside] / length) ** 2
             assert np.max(np.abs(r[inside] - closed)) < 2e-4
         else:
-            assert equivalent == pytest.approx(0.756, abs=0.002)  # 0.7560, README
+            # the brush model's own equivalent for this step (0.7560; 0.7606 as the step -> 0)
+            grid = np.linspace(0.0, length, 201)  # the integral to 2e-5 m
+            brush_length = float(np.trapezoid(1.0 - brush_step_response(slip, step, grid), grid))
+            assert equivalent == pytest.approx(brush_length, abs=1e-4)
+            assert round(equivalent, 2) == 0.76  # the README's (test_readme_numbers)
             assert equivalent < length / 3.0
 
 
