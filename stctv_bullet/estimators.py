@@ -151,7 +151,8 @@ def believed_terrain(controller: ControllerParams, terrain: TerrainParams) -> Te
 
 @dataclass(frozen=True)
 class Estimate:
-    """The controller's view of the vehicle at one tick."""
+    """The controller's view of the vehicle at one tick: floats in a single run, arrays of
+    one value per run in the batch (the fields' hints give the single run's)."""
 
     #: Ground speed (m/s).
     va: float
@@ -319,7 +320,13 @@ def _from_terrain_model(slip: Number, accel: Number, resistance: Number, terrain
 #: as ``(slip, accel, resistance, terrain, mass) -> (x1dot, H)``: the measured slip (-), the
 #: accelerometer's reading less its offset (m/s^2), R(va) (N), the controller's terrain model
 #: and mass (kg); x1dot in m/s^2, H in N. A new estimator is a function here and its name there
-#: (a test holds the two lists equal).
+#: (a test holds the two lists equal). What it is given is a specific force: on a slope it
+#: holds ``g sin(grade)``, which x1dot (eq. 2's acceleration) leaves out, so an estimator
+#: subtracts ``terrain.grade_acceleration`` itself, as both here do. Each argument is a float
+#: in a single run and an array of one value per run in the batch (as :class:`Estimate`'s
+#: fields are): write it with operators and ``terrain.xp``, no ``if`` on a value. It is
+#: stateless: an estimator that keeps state between ticks needs it kept both in
+#: :class:`StateEstimator` and in the batch's loop (``batch._Group``).
 ESTIMATE_FUNCTIONS: dict[str, Callable[..., tuple[Number, Number]]] = {
     "acceleration": _from_accelerometer,
     "model": _from_terrain_model,

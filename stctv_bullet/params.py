@@ -316,14 +316,18 @@ class SensorParams:
     encoder_min_counts: int = 4
     #: ...but no longer than this (s); below about one count in this window the estimate reads 0.
     encoder_max_window: float = 0.1
-    #: Ground-speed radar noise, standard deviation (m/s). Assumed: 0.1 % of a 20 m/s full
-    #: scale, the order of a Doppler ground-speed sensor's.
+    #: Ground-speed radar noise, standard deviation (m/s) of each reading, one a control
+    #: period, independent of the others. Assumed: 0.1 % of a 20 m/s full scale, the order of
+    #: a Doppler ground-speed sensor's. Per reading, not a density: at a lower control_rate
+    #: each reading is as noisy, and fewer of them are averaged (a study of the rate alone
+    #: scales this, and accel_noise, by sqrt(rate / 1000 Hz) for the same sensor).
     radar_noise: float = 0.02
     #: Ground-speed radar: no reading below this speed (m/s), as Doppler radars have.
     #: Assumed: about 1 km/h; such sensors are specified down to 0.1-0.4 m/s.
     radar_min_speed: float = 0.3
-    #: Accelerometer noise, standard deviation (m/s^2). Assumed: 5 mg over the 500 Hz band of
-    #: a 1 kHz sample, a MEMS accelerometer's order.
+    #: Accelerometer noise, standard deviation (m/s^2) of each reading, one a control period.
+    #: Assumed: 5 mg over the 500 Hz band of a 1 kHz sample (230 ug/sqrt(Hz)), a MEMS
+    #: accelerometer's order; per reading as radar_noise is.
     accel_noise: float = 0.05
     #: Accelerometer bias (m/s^2). Assumed: 2 mg, what stays of a MEMS accelerometer's offset
     #: after calibration (the estimator's filter estimates it).

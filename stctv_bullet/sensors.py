@@ -95,7 +95,10 @@ class Encoder:
     speed, and between ``min_window`` and ``max_window``. Short windows when fast (little lag),
     long ones when slow, where fewer than one count per control period would otherwise read as
     zero or as bursts. The window is chosen before the counts are looked at, so the quantisation
-    error averages out instead of biasing the estimate.
+    error averages out instead of biasing the estimate, once the windows start at random
+    phases of a count: the first ones of a run start at the angle of t = 0, on a count's
+    edge, and read low by up to a count (braking from 15 m/s, 14.28 m/s at 1 ms, a window of
+    one period; within 0.3 rad/s once the 10 ms window has filled).
 
     The encoder is read once per control period. It keeps the counts of the last
     ``ceil(max_window / period) + 1`` reads in a ring buffer, one slot per tick. A window of
