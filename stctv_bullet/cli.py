@@ -197,9 +197,10 @@ def _blame_set(err: Exception, texts: Sequence[str], sweep: bool = False) -> str
             given, value = _split_assignment(text, "")
             if given == key:
                 # several values, as sweep takes them, are one string to run and compare
+                # (a comma inside an array or a quoted string is the value's own)
                 several = ("; several values are a sweep: stctv-bullet sweep ... --set "
-                           f"{text}" if "," in value and "the string" in str(err)
-                           and not sweep else "")
+                           f"{text}" if len(_top_level_items(value)) > 1
+                           and "the string" in str(err) and not sweep else "")
                 return f"{err} (from --set {text!r}){several}"  # !r: one line, whatever it holds
     return str(err)
 

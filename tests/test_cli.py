@@ -416,6 +416,10 @@ def test_several_values_on_run_point_to_sweep(capsys) -> None:
     assert "\n" not in err and err.endswith(
         "(from --set 'controller.lam=4,8'); several values are a sweep: stctv-bullet sweep "
         "... --set controller.lam=4,8")
+    # a comma inside an array is the array's own: no sweep to point to
+    assert main(["run", "--engine", "analytic", "--set", 'driver.steps=[[1,"a"]]']) == 2
+    err = capsys.readouterr().err.strip()
+    assert "expected a number, got the string 'a'" in err and "sweep" not in err
 
 
 def test_an_empty_value_of_a_sweep_is_not_pointed_to_the_sweep(tmp_path: Path,
