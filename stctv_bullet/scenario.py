@@ -502,7 +502,17 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
     source = str(source)  # a Path is welcome too
     if not isinstance(data, Mapping):
         raise ScenarioError(source, f"expected tables of keys, got {_describe(data)}")
-    for table in data:
+    for table, entry in data.items():
+        if table not in _TABLES and isinstance(table, str) and not isinstance(entry, Mapping):
+            # a key above the first [table] header: say which table has a key of that name
+            homes = [name for name in _TABLES if table in _table_keys(name)]
+            raise ScenarioError(
+                source,
+                f"{_show_key(table)}: a key outside any table (above the first [table] "
+                "header); keys go in a table" + (
+                    f": {' or '.join(f'[{name}]' for name in homes)} has {table}" if homes
+                    else f" ({', '.join(_TABLES)})"),
+            )
         if table not in _TABLES:
             raise ScenarioError(
                 source,

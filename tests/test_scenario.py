@@ -460,6 +460,20 @@ ERROR_CASES = [
 ]
 
 
+def test_a_key_above_every_table_is_said_as_such(tmp_path) -> None:
+    """``duration = 2`` before ``[scenario]``: TOML reads it as a top-level key; it was called
+    an unknown table ``[duration]``."""
+    for text, words in (("duration = 2\n[scenario]\n",
+                         "keys go in a table: [scenario] has duration"),
+                        ("x = 1\n", "keys go in a table (scenario, vehicle,")):
+        path = write(tmp_path, text)
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(path)
+        message = str(info.value)
+        assert message.startswith(f"{path}: {text.split()[0]}: a key outside any table")
+        assert words in message and "unknown table" not in message
+
+
 @pytest.mark.parametrize(
     ("text", "key", "words"),
     [case[1:] for case in ERROR_CASES],
