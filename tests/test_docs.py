@@ -96,3 +96,19 @@ def test_the_readme_contents_link_every_section() -> None:
     headings = [line[3:] for line in readme.splitlines() if line.startswith("## ")]
     anchors = [re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in headings]
     assert links == anchors
+
+
+def test_every_cited_physics_section_is_in_the_shipped_reference_model() -> None:
+    """README, code and tests cite the reference model as "PHYSICS section N": docs/PHYSICS.md
+    has each such section, so a reader can follow every citation."""
+    headings = re.findall(r"^## (\d+)\. ", (ROOT / "docs" / "PHYSICS.md").read_text(),
+                          re.MULTILINE)
+    sections = {int(number) for number in headings}
+    assert sections == set(range(1, 9))
+    files = [ROOT / "README.md", *ROOT.glob("stctv_bullet/**/*.py"), *ROOT.glob("tests/*.py"),
+             *ROOT.glob("examples/*.py"), *ROOT.glob("assets/**/*.md")]
+    cited: set[int] = set()
+    for path in files:
+        for first, last in re.findall(r"PHYSICS(?: sections?)? (\d+)(?:-(\d+))?", path.read_text()):
+            cited.update(range(int(first), int(last or first) + 1))
+    assert cited and cited <= sections, cited - sections
