@@ -36,15 +36,20 @@ class TerrainCurve(NamedTuple):
     slip_target: float | None = None
 
 
-def _lay_out(fig: Figure) -> None:
-    """Take every text as written, then fit the panels (``tight_layout``).
+#: Most runs an overlay names in each panel's legend; more share one legend under the panels.
+SHARED_LEGEND_RUNS = 4
+
+
+def _lay_out(fig: Figure, bottom: float = 0.0) -> None:
+    """Take every text as written, then fit the panels (``tight_layout``) above ``bottom``
+    (a fraction of the figure's height, kept for a legend under them).
 
     Names, titles and labels are the user's words: a "$" in them is a dollar sign, not
     matplotlib's mathematics, whose parser fails on "a$^$b" when the text is laid out.
     """
     for text in fig.findobj(Text):
         text.set_parse_math(False)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, bottom, 1.0, 1.0))
 
 
 def _save(fig: Figure, path: str | Path) -> None:
@@ -365,21 +370,34 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
         As for :func:`plot_comparison`.
     """
     with_traction = any("traction" in cols for cols in runs.values())
-    fig = Figure(figsize=(8.0, 10.0 if with_traction else 8.0))
+    # Beyond a few runs a legend in each panel would fill it: one legend of the runs under
+    # the panels instead, and the speed panel's telling va from vt by the line alone.
+    shared_legend = len(runs) > SHARED_LEGEND_RUNS
+    # two columns where the labels fit in half the width
+    legend_columns = 2 if max((len(label) for label in runs), default=0) <= 48 else 1
+    legend_rows = -(-len(runs) // legend_columns) if shared_legend else 0
+    legend_height = 0.2 * legend_rows + 0.3 if shared_legend else 0.0
+    fig = Figure(figsize=(8.0, (10.0 if with_traction else 8.0) + legend_height))
     if with_traction:
         ax_slip, ax_speed, ax_force, ax_torque = fig.subplots(4, 1, sharex=True)
         axes = (ax_slip, ax_speed, ax_force, ax_torque)
     else:
         ax_slip, ax_speed, ax_torque = fig.subplots(3, 1, sharex=True)
         axes = (ax_slip, ax_speed, ax_torque)
+    run_lines = []
     for k, (label, cols) in enumerate(runs.items()):
-        color = f"C{k}"
-        ax_slip.plot(cols["t"], cols["slip"], color=color, label=label)
-        ax_speed.plot(cols["t"], cols["va"], color=color, label=f"{label} va")
-        ax_speed.plot(cols["t"], cols["vt"], color=color, ls="--", label=f"{label} vt")
+        color = f"C{k % 10}"
+        # a label starting with "_" is one matplotlib's legends leave out
+        hidden = "_" if shared_legend else ""
+        run_lines += ax_slip.plot(cols["t"], cols["slip"], color=color, label=hidden + label)
+        ax_speed.plot(cols["t"], cols["va"], color=color, label=f"{hidden}{label} va")
+        ax_speed.plot(cols["t"], cols["vt"], color=color, ls="--", label=f"{hidden}{label} vt")
         if with_traction and "traction" in cols:
-            ax_force.plot(cols["t"], cols["traction"] / 1e3, color=color, label=label)
-        ax_torque.plot(cols["t"], cols["torque"], color=color, label=label)
+            ax_force.plot(cols["t"], cols["traction"] / 1e3, color=color, label=hidden + label)
+        ax_torque.plot(cols["t"], cols["torque"], color=color, label=hidden + label)
+    if shared_legend:
+        ax_speed.plot([], [], color="0.3", label="va (solid)")
+        ax_speed.plot([], [], color="0.3", ls="--", label="vt (dashed)")
     if with_traction:
         ax_force.set_ylabel("traction H, both tracks (kN)")
     targets = [slip_target] if isinstance(slip_target, (int, float)) else slip_target
@@ -396,6 +414,12 @@ def comparison_figure(runs: Mapping[str, Mapping[str, np.ndarray]], title: str,
                         f"contact crossing onto {new_ground or 'the new ground'}")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    _lay_out(fig)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize=8)
+    if shared_legend:
+        fig.legend(run_lines, list(runs), loc="lower center", ncol=legend_columns, fontsize=8,
+                   frameon=False)
+        _lay_out(fig, bottom=legend_height / fig.get_figheight())
+    else:
+        _lay_out(fig)
     return fig

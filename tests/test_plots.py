@@ -147,3 +147,27 @@ def test_the_overlay_narrows_its_slip_axis_as_the_run_figure_does() -> None:
     without = {name: {k: v for k, v in cols.items() if k != "tc_active"}
                for name, cols in runs.items()}  # runs that do not say: the whole range
     assert comparison_figure(without, "x", [-0.01756]).axes[0].get_ylim()[0] < -0.9
+
+
+def test_an_overlay_of_many_runs_names_them_in_one_legend_under_the_panels() -> None:
+    """Up to SHARED_LEGEND_RUNS runs, each panel's legend names them; beyond, one legend
+    under the panels does (ten runs of a kept sweep filled every panel with 10-20 entries),
+    the speed panel's telling va from vt by the line."""
+    from stctv_bullet.plots import SHARED_LEGEND_RUNS, comparison_figure
+
+    columns = analytic_run("accel_frozen_snow", True).trajectory.as_dict()
+    few = {f"lam={k}": columns for k in range(SHARED_LEGEND_RUNS)}
+    figure = comparison_figure(few, "few", 0.2)
+    assert not figure.legends
+    speed_entries = [text.get_text() for text in figure.axes[1].get_legend().get_texts()]
+    assert speed_entries == [f"{label} {v}" for label in few for v in ("va", "vt")]
+    many = {f"lam={k}": columns for k in range(10)}
+    figure = comparison_figure(many, "many", 0.2)
+    (shared,) = figure.legends
+    assert [text.get_text() for text in shared.get_texts()] == list(many)
+    assert [line.get_color() for line in shared.get_lines()] == [f"C{k}" for k in range(10)]
+    assert [text.get_text() for text in figure.axes[1].get_legend().get_texts()] == [
+        "va (solid)", "vt (dashed)"]
+    for ax in (figure.axes[0], *figure.axes[2:]):
+        legend = ax.get_legend()
+        assert legend is None or not {t.get_text() for t in legend.get_texts()} & set(many)
