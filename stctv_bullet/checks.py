@@ -177,7 +177,9 @@ def parse_check(text: str, units: Mapping[str, str]) -> Check:
         fraction = "a share from 0 to 1"
     else:
         fraction = ""
-    share = name.partition(".")[0] in SHARES
+    # a share itself, or one engine's of it; its difference and relative difference are signed
+    metric, _, part = name.partition(".")
+    share = metric in SHARES and part not in ("difference", RELATIVE.lstrip("."))
     if percent:
         bound /= 100.0
     if share and percent and not 0.0 <= bound <= 1.0:

@@ -648,11 +648,12 @@ def cmd_terrain(args: argparse.Namespace) -> int:
     curves = [TerrainCurve(entry["label"], columns["slip"], columns[entry["columns"][0]],
                            entry["peak_slip"], entry["peak_traction_ratio"], entry["slip_target"])
               for entry in entries]
-    # The last command's files go first: a stop half-way never leaves them beside these.
+    # The last command's files go first: a stop half-way never leaves them beside these (as
+    # run's folder: a figure that fails leaves none of either).
     for stale in (csv_path, json_path, png_path):
         stale.unlink(missing_ok=True)
     done = Announcer(_say_written)
-    # The figure first: what can fail on the user's words fails before any file is written.
+    # The figure first: what can fail on the user's words fails before this command's files.
     plot_terrain(curves, png_path, _terrain_title(grounds))
     lines = [",".join(columns)]
     lines += [",".join(format_number(value) for value in row) for row in zip(*columns.values())]
@@ -710,11 +711,8 @@ def cmd_list(args: argparse.Namespace) -> int:
             continue
         print("shipped scenarios:" if folder.resolve() == SCENARIO_DIR
               else f"scenarios in {folder} (looked up first):")
-        for name, description in scenarios:
-            # a line each: a break, a tab or a right-to-left mark in a file's text escaped
-            shown = "".join(char if char.isprintable() else char.encode("unicode_escape").decode()
-                            for char in description)
-            print(f"  {name:<28} {shown}")
+        for name, description in scenarios:  # a line each, whatever a file's name or text
+            print(f"  {printable(name):<28} {printable(description)}")
     print("terrain presets:")
     vehicle = VEHICLE_PRESETS["m113"]
     for name, terrain in TERRAIN_PRESETS.items():
@@ -1127,9 +1125,12 @@ def _send_stdout_to_devnull() -> None:
     os.close(devnull)
 
 
-def _one_line(message: object) -> str:
-    """An error's text on one line: a path with a line break in it shows it as ``\\n``."""
-    return str(message).replace("\r", "\\r").replace("\n", "\\n")
+def printable(text: object) -> str:
+    """``text`` with each character that is not printable (a line break, a tab, an escape, a
+    right-to-left mark) written as its escape, ``\\n``, ``\\x1b``: a message or a listing
+    stays one line, and shows what a file's name or text holds."""
+    return "".join(char if char.isprintable() else char.encode("unicode_escape").decode()
+                   for char in str(text))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -1154,13 +1155,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         _send_stdout_to_devnull()
         return EXIT_BROKEN_PIPE
     except CliError as err:
-        print(f"error: {_one_line(err)}", file=sys.stderr)
+        print(f"error: {printable(err)}", file=sys.stderr)
         return err.status
     except ScenarioError as err:  # a check the commands do not make ahead of the run's own
-        print(f"error: {_one_line(err)}", file=sys.stderr)
+        print(f"error: {printable(err)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except WorkerProcessDied as err:
-        print(f"error: {_one_line(err)}", file=sys.stderr)
+        print(f"error: {printable(err)}", file=sys.stderr)
         return EXIT_DIVERGED
     except OSError as err:  # the output checked writable before the run, and then not
         reason = err.strerror or str(err)
@@ -1170,7 +1171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:  # standard output (a full device): the files were written all the same
             message = f"cannot write the command's output ({reason})"
         try:
-            print(f"error: {_one_line(message)}", file=sys.stderr)
+            print(f"error: {printable(message)}", file=sys.stderr)
         except OSError:
             pass
         return EXIT_CANNOT_WRITE

@@ -1241,18 +1241,21 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         # would change that row alone, and its metrics with it.
         last_applied = (scenario.run.ticks - 1) * scenario.run.control_period
         if time > last_applied * (1.0 + 1e-12):
+            end = scenario.run.ticks * scenario.run.control_period
             raise ScenarioError(
                 source,
-                f"step {number} is at {time:g} s, after the last torque the run applies (at "
-                f"{last_applied:g} s; the run ends at scenario.duration = "
-                f"{scenario.run.duration:g} s); allowed: times up to {last_applied:g} s",
+                f"step {number} is at {time:.10g} s, after the last torque the run applies (at "
+                f"{last_applied:.10g} s; its last row is at {end:.10g} s of scenario.duration "
+                f"= {scenario.run.duration:.10g} s); allowed: times up to {last_applied:.10g} s",
                 "driver",
                 "steps",
+                related=("scenario.duration", "scenario.control_rate"),
             )
 
     # Unified slip is positive when driving and negative when braking (PHYSICS section 1),
     # so a target of the other sign can never be reached.
-    # The run's side is its first demand off zero: a start at 0 that steps up drives.
+    # The demand the target must agree with is the first off zero: a start at 0 that steps
+    # up (a run from 0 drives, its steps >= 0 by the check above).
     target = controller.slip_target
     demands = [(f"driver.torque = {scenario.driver.torque:g}", scenario.driver.torque)] + [
         (f"driver.steps step {number} = {torque:g}", torque)

@@ -31,8 +31,9 @@ PEAK = peak_slip(VehicleParams(), TERRAIN_PRESETS["frozen_snow"])
 )
 def test_reference_results(name: str, key: str, expected: float) -> None:
     # The reference numbers are given to one decimal: the run rounds to them (within half a
-    # unit of that decimal), tighter than the issue's 1 %.
-    assert analytic_run(name, True).summary()[key] == pytest.approx(expected, abs=0.05)
+    # unit of that decimal), and is within the issue's 1 % (the tighter of the two).
+    assert analytic_run(name, True).summary()[key] == pytest.approx(
+        expected, abs=min(0.05, 0.01 * expected))
 
 
 @pytest.mark.parametrize("name", ["accel_frozen_snow", "brake_frozen_snow"])
@@ -351,7 +352,7 @@ def test_a_friction_above_the_drive_holds_the_track_at_its_creep_speed() -> None
     the fading friction Tw0 tanh(vt / 0.1) meets the drive, 0.1 atanh(T / Tw0) = 1.93e-4 m/s
     (less the traction's small share), and no faster. The friction's fade-in is 30 times
     stiffer than the traction's slope at rest; with substeps for the traction alone RK4 rang
-    and spun the track up to 24 m/s."""
+    and spun the track up to 4.5 m/s in 5 s (25 m/s at 1e8 N m)."""
     from stctv_bullet.runner import run_scenario
 
     base = shipped("accel_frozen_snow_no_tc", ideal=True)

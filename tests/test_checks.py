@@ -337,3 +337,9 @@ def test_a_bound_in_per_cent_and_the_relative_differences_trap() -> None:
         with pytest.raises(CheckError, match=r"is a share from 0 to 1.*which \S+ is outside"):
             parse_check(text, {**run_names(), **names})
     assert parse_check("in_band_share>=100%", run_names()).bound == 1.0
+    # a share's difference and relative difference between the engines are signed
+    for text, bound in (("in_band_share.difference>=-0.05", -0.05),
+                        ("in_band_share.difference>=-5%", -0.05),
+                        ("in_band_share.relative_diff>=-10%", -0.1),
+                        ("rate_limited_share.relative_diff<=150%", 1.5)):
+        assert parse_check(text, names).bound == pytest.approx(bound, rel=1e-15)

@@ -9,10 +9,8 @@ import json
 import math
 import os
 import re
-import signal
 import subprocess
 import sys
-import time
 import tomllib
 from pathlib import Path
 
@@ -880,23 +878,24 @@ def test_a_closed_stdout_ends_quietly() -> None:
     assert proc.returncode == EXIT_BROKEN_PIPE
 
 
-def test_a_ctrl_c_while_the_command_loads_is_one_line() -> None:
+def test_a_ctrl_c_while_the_command_loads_is_one_line(monkeypatch, capsys) -> None:
     """Loading the command takes ~0.3 s (numpy, the plants) before its own handling of a
-    Ctrl-C: one sent 0.1 s in printed the import's traceback. Now one line and 128 + 2 (or,
-    on a machine slower to start, the interpreter's own death by the signal, silent)."""
-    proc = subprocess.Popen([sys.executable, "-m", "stctv_bullet", "list"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=300)
-    assert "Traceback" not in err
-    if proc.returncode == 130:
-        loaded = ("error: interrupted by signal 2; the files written before it, if any, are "
-                  "listed above, each whole; no other was written\n")  # the command's own line
-        assert err in ("error: interrupted by signal 2 while starting; no file was written\n",
-                       loaded)
-    else:
-        assert (proc.returncode, err) in ((-signal.SIGINT, ""), (0, ""))
+    Ctrl-C: one then printed the import's traceback. The entry point says it in one line and
+    returns 128 + 2. (In-process, the load made to be interrupted: a real signal's timing
+    depends on the machine, and one during the interpreter's own start, before any code of
+    the package runs, is Python's to report.)"""
+    import types
+
+    from stctv_bullet import __main__ as entry
+
+    class Interrupted(types.ModuleType):
+        def __getattr__(self, name: str) -> object:
+            raise KeyboardInterrupt
+
+    monkeypatch.setitem(sys.modules, "stctv_bullet.cli", Interrupted("stctv_bullet.cli"))
+    assert entry.main() == 130
+    assert capsys.readouterr().err == (
+        "error: interrupted by signal 2 while starting; no file was written\n")
 
 
 def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypatch,
@@ -908,6 +907,7 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
     (local / "typo.toml").write_text('[scenario]\ndescription = "a typo"\n[controller]\netta = 1\n')
     (local / "light.toml").write_text('[scenario]\ndescription = "too light"\n[vehicle]\nmass = 1000.0\n')
     (local / "two_lines.toml").write_text('[scenario]\ndescription = "one\\ntwo\\u202e"\n')
+    (local / "red\x1b[31m.toml").write_text('[scenario]\ndescription = "escaped name"\n')
     (local / "accel_frozen_snow.toml").write_text(shipped_text)  # takes the shipped one's place
     monkeypatch.chdir(tmp_path)
     assert main(["list"]) == 0
@@ -924,6 +924,7 @@ def test_list_shows_the_working_folders_scenarios_once(tmp_path: Path, monkeypat
         "too light (not on bullet: [vehicle] mass: 1000 kg is less than the multibody's hull")
     assert "not on" not in rows["mine"] and "not on" not in rows["typo"]
     assert rows["two_lines"].split(None, 1)[1] == "one\\ntwo\\u202e"  # a line each, escaped
+    assert "red\\x1b[31m" in rows and "\x1b" not in "".join(lines)  # its name too
     assert "shipped" in rows["accel_frozen_snow"]  # says it hides the shipped one
     assert sum(line.split()[:1] == ["accel_frozen_snow"] for line in lines) == 1
     assert "brake_frozen_snow" in rows
