@@ -284,7 +284,10 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
     for name, m in document["comparisons"].items():
         other = name.removesuffix(f"_vs_{reference}")
         status = document["status"]
-        lines.append(f"{document['scenario']} on {document['ground']}: {reference} "
+        grade = document.get("grade_deg") or 0.0
+        slope = (f", {abs(grade):g} deg {'uphill' if grade > 0.0 else 'downhill'}" if grade
+                 else "")
+        lines.append(f"{document['scenario']} on {document['ground']}{slope}: {reference} "
                      f"({status[reference]}) and {other} ({status[other]}); difference: {other} "
                      f"against {reference}")
         change = document.get("terrain_change")
@@ -305,8 +308,8 @@ def comparison_lines(document: Mapping[str, Any]) -> list[str]:
             row = (f"  {label + ' (' + unit + ')':<24} {_cell(values[reference]):>10} "
                    f"{_cell(values[other]):>10} {shown:>10}")
             if key == estimate.get("metric") and estimate.get("expected_relative_diff") is not None:
-                row += (f"   load transfer expects {100 * estimate['expected_relative_diff']:+.2f} %"
-                        " (quasi-static estimate)")
+                row += ("   quasi-static load-transfer estimate "
+                        f"{100 * estimate['expected_relative_diff']:+.2f} %")
             lines.append(row)
         breakdown = m.get("difference_breakdown")
         if breakdown is not None:

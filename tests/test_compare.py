@@ -222,7 +222,7 @@ def test_compare_command_writes_both_runs_and_the_comparison(tmp_path: Path, cap
     assert [float(row[3]), float(row[4])] == pytest.approx([speed["analytic"], speed["bullet"]],
                                                            rel=1e-3)
     assert f"{100 * speed['relative_diff']:+.2f} %" in " ".join(row)
-    assert "load transfer expects" in " ".join(row)
+    assert "quasi-static load-transfer estimate" in " ".join(row)
     # A settling time's difference is in seconds, a slip's in slip: not in per cent of them.
     settling = m["metrics"]["settling_time"]
     assert settling["difference"] == settling["bullet"] - settling["analytic"]
@@ -291,6 +291,22 @@ def test_part_throttle_slip_is_compared_over_the_rows_the_law_is_on() -> None:
     on = law_on_rows(brake.scenario, brake.trajectory.column("va_meas"))
     assert np.array_equal(on, brake.controlled)  # the shipped stop: the law sets every row on
     assert not on[-1] and on[0]
+
+
+def test_the_printed_comparison_names_the_slope() -> None:
+    """On a slope the heading says so, as run's summary and the figures' titles do."""
+    from stctv_bullet.compare import comparison_document, comparison_lines
+
+    base = shipped("accel_frozen_snow", True)
+    for grade, words in ((5.71, "accel_frozen_snow on frozen_snow, 5.71 deg uphill: analytic"),
+                         (-3.0, "accel_frozen_snow on frozen_snow, 3 deg downhill: analytic"),
+                         (0.0, "accel_frozen_snow on frozen_snow: analytic")):
+        scenario = replace(base, terrain=replace(base.terrain, grade_deg=grade),
+                           run=replace(base.run, duration=0.1))
+        reference = run_scenario(scenario, "analytic")
+        other = replace(reference, engine="bullet")
+        lines = comparison_lines(comparison_document({"analytic": reference, "bullet": other}))
+        assert lines[0].startswith(words)
 
 
 def test_a_stopped_runs_final_speed_has_no_relative_difference() -> None:
