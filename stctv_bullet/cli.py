@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import argparse
 import filecmp
+import json
 import math
 import os
 import signal
 import sys
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
 
@@ -298,6 +300,38 @@ def _default_out(command: str, name: str, engine: str = "analytic") -> Path:
     return Path("results") / {"run": name, "compare": f"{name}_compare", "sweep": sweep}[command]
 
 
+def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) -> None:
+    """A ``note:`` when the default results ``folder`` holds a run of other settings (or of
+    another engine) than ``scenario``'s, which this command's files replace: what differed
+    (``terrain.grade_deg=0.0 -> 5.71``), and that ``--out`` keeps both. Nothing for a folder
+    without a readable run, nor for a run of the same settings (a run again)."""
+    from .batch import cell_text
+    from .scenario import scenario_toml
+
+    try:
+        old = tomllib.loads((folder / "scenario.toml").read_text(encoding="utf-8"))
+        old_engine = json.loads((folder / "summary.json").read_text(encoding="utf-8")).get(
+            "engine") if engine is not None else None
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        return
+    new = tomllib.loads(scenario_toml(scenario))
+
+    def flat(tables: Mapping[str, Any]) -> dict[str, Any]:
+        return {f"{table}.{key}": value for table, values in tables.items()
+                if isinstance(values, dict) for key, value in values.items()
+                if f"{table}.{key}" != "scenario.description"}
+
+    before, after = flat(old), flat(new)
+    changed = [f"{key}={cell_text(before.get(key))} -> {cell_text(after.get(key))}"
+               for key in dict.fromkeys([*after, *before]) if before.get(key) != after.get(key)]
+    if engine is not None and old_engine not in (None, engine):
+        changed.insert(0, f"engine {old_engine} -> {engine}")
+    if changed:
+        more = f", +{len(changed) - 3} more" if len(changed) > 3 else ""
+        print(f"note: {folder} held a run of other settings ({', '.join(changed[:3])}{more}); "
+              "this one replaces it (give --out DIR to keep both)", file=sys.stderr)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``run``: one scenario on one engine; writes the results folder."""
     from .checks import evaluate, run_names, run_values
@@ -330,6 +364,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         prepare_output_dir(out, RUN_FILES)
     except OutputError as err:
         raise CliError(str(err)) from None
+    if not args.out:  # a folder of one's own choosing is replaced knowingly
+        _note_replaced(out, scenario, args.engine)
     _caution([scenario], [args.engine])
     _note_unread([_split_assignment(text, "")[0] for text in args.set], [scenario])
     result = run_scenario(scenario, args.engine, gui=args.gui, progress=True)
@@ -430,6 +466,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         prepare_output_dir(out, files)
     except OutputError as err:
         raise CliError(str(err)) from None
+    if not args.out:
+        _note_replaced(out / ENGINES[0], scenario)
     _caution([scenario], ENGINES)
     _note_unread([_split_assignment(text, "")[0] for text in args.set], [scenario])
     # The folder never mixes two comparisons: one that stops early (a run diverged) must not

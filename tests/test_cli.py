@@ -1581,3 +1581,28 @@ def test_a_scenario_file_of_any_name_gives_a_scenario_toml_that_reads_back(tmp_p
                  "--out", str(tmp_path / "b")]) == 0
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == \
         (tmp_path / "b" / "trajectory.csv").read_bytes()
+
+
+def test_a_default_folder_of_other_settings_is_replaced_with_a_note(tmp_path: Path, monkeypatch,
+                                                                   capsys) -> None:
+    """The default results/<scenario>/ of a level run, run again on a slope, is replaced: a
+    note says what differed and that --out keeps both (the slope's compare replaced the level
+    one without a word); the same settings again, or a folder of one's own choosing, get none."""
+    monkeypatch.chdir(tmp_path)
+    short = ["--engine", "analytic", "--set", "scenario.duration=0.05"]
+    assert main(["run", *short]) == 0
+    assert "note:" not in capsys.readouterr().err
+    assert main(["run", *short]) == 0  # a run again
+    assert "held a run" not in capsys.readouterr().err
+    assert main(["run", *short, "--set", "terrain.grade_deg=5.71"]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "held a run" in line]
+    expected = (f"note: {Path('results', 'accel_frozen_snow')} held a run of other settings "
+                "(terrain.grade_deg=0.0 -> 5.71); this one replaces it (give --out DIR to keep "
+                "both)")
+    assert notes == [expected]
+    assert main(["run", *short, "--out", str(Path("results", "accel_frozen_snow"))]) == 0
+    assert "held a run" not in capsys.readouterr().err
+    # another engine's run of the same settings is named by its engine
+    scenario = cli.load("accel_frozen_snow", ["scenario.duration=0.05"])
+    cli._note_replaced(Path("results", "accel_frozen_snow"), scenario, "bullet")
+    assert "(engine analytic -> bullet)" in capsys.readouterr().err
