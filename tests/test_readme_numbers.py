@@ -582,3 +582,22 @@ def test_the_brush_models_equivalent_lengths_below_the_peak() -> None:
               for slip in (0.02, 0.05, 0.10)]
     says("equivalent shortens ({:.2f} m at 2 % slip on `frozen_snow`, {:.2f} m at 5 %, "
          "{:.2f} m at 10 %)".format(*metres))
+
+
+def test_an_initial_torque_above_a_lowered_demand_comes_down_at_the_rate_limit() -> None:
+    """The command is bounded by the demand from the first tick; the applied torque comes
+    down to it from [initial] torque at torque_rate_max."""
+    from stctv_bullet.runner import run_scenario
+
+    base = shipped("accel_frozen_snow", True)
+    scenario = replace(base, driver=replace(base.driver, torque=3000.0),
+                       run=replace(base.run, duration=0.1))
+    columns = run_scenario(scenario, "analytic").trajectory.as_dict()
+    assert np.all(columns["torque_cmd"] <= 3000.0)
+    above = columns["t"][columns["torque"] > 3000.0]
+    step = base.controller.torque_rate_max * base.run.control_period
+    # from 5 800 by 100 N m a tick: 5 700 at t = 0, 3 100 at 26 ms, 3 000 from 27 ms on
+    assert len(above) == round((base.initial.torque - 3000.0) / step) - 1
+    says(f"an initial torque above a lowered demand ({base.initial.torque:,.0f} N m against "
+         f"3 000) is above it for its first {1e3 * (above[-1] + base.run.control_period):.0f} ms"
+         .replace(",", " "))
