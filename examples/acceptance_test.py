@@ -1,7 +1,10 @@
 """A controller's acceptance tests, as a team runs them in CI: pytest, PyBullet in DIRECT mode.
 
-    pytest examples/acceptance_test.py                   # the shipped durations (~1 min)
-    STCTV_QUICK=1 pytest examples/acceptance_test.py     # drives of 2 s (~30 s)
+    pytest -n 0 examples/acceptance_test.py                # the shipped durations (~1 min)
+    STCTV_QUICK=1 pytest -n 0 examples/acceptance_test.py  # drives of 2 s (~30 s)
+
+(``-n 0``: in one process, where the tests share their runs; this repository's pytest
+settings start parallel workers, and a copy in another project needs no ``-n``.)
 
 The tuning under test is :data:`TUNING`, set on the shipped scenarios as ``--set`` would set it
 (and checked as a scenario file is). Each test states a requirement of the controller on both

@@ -310,10 +310,15 @@ def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) 
 
     try:
         old = tomllib.loads((folder / "scenario.toml").read_text(encoding="utf-8"))
-        old_engine = json.loads((folder / "summary.json").read_text(encoding="utf-8")).get(
-            "engine") if engine is not None else None
-    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+    except (OSError, UnicodeDecodeError, ValueError):
         return
+    old_engine = None
+    if engine is not None:
+        try:
+            summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+            old_engine = summary.get("engine") if isinstance(summary, dict) else None
+        except (OSError, UnicodeDecodeError, ValueError):
+            pass  # the settings are told all the same
     new = tomllib.loads(scenario_toml(scenario))
 
     def flat(tables: Mapping[str, Any]) -> dict[str, Any]:
@@ -322,7 +327,10 @@ def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) 
                 if f"{table}.{key}" != "scenario.description"}
 
     before, after = flat(old), flat(new)
-    changed = [f"{key}={cell_text(before.get(key))} -> {cell_text(after.get(key))}"
+    def shown(values: Mapping[str, Any], key: str) -> str:
+        return cell_text(values[key]) if key in values else "(none)"
+
+    changed = [f"{key}={shown(before, key)} -> {shown(after, key)}"
                for key in dict.fromkeys([*after, *before]) if before.get(key) != after.get(key)]
     if engine is not None and old_engine not in (None, engine):
         changed.insert(0, f"engine {old_engine} -> {engine}")

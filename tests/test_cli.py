@@ -1602,7 +1602,14 @@ def test_a_default_folder_of_other_settings_is_replaced_with_a_note(tmp_path: Pa
     assert notes == [expected]
     assert main(["run", *short, "--out", str(Path("results", "accel_frozen_snow"))]) == 0
     assert "held a run" not in capsys.readouterr().err
-    # another engine's run of the same settings is named by its engine
+    # another engine's run of the same settings is named by its engine; a key on one side
+    # only reads "(none)"; an unreadable summary still lets the settings be told
     scenario = cli.load("accel_frozen_snow", ["scenario.duration=0.05"])
-    cli._note_replaced(Path("results", "accel_frozen_snow"), scenario, "bullet")
+    folder = Path("results", "accel_frozen_snow")
+    cli._note_replaced(folder, scenario, "bullet")
     assert "(engine analytic -> bullet)" in capsys.readouterr().err
+    (folder / "summary.json").write_text("[1, 2]")
+    crossing = cli.load("accel_frozen_snow", ["scenario.duration=0.05",
+                                              "terrain_change.distance=3.0"])
+    cli._note_replaced(folder, crossing, "bullet")
+    assert "terrain_change.distance=(none) -> 3.0" in capsys.readouterr().err

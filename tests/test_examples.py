@@ -133,8 +133,9 @@ def test_the_acceptance_tests_pass_on_the_shipped_tuning_and_fail_on_a_bad_one(t
 
     env = dict(os.environ, STCTV_QUICK="1")
     example = ROOT / "examples" / "acceptance_test.py"
+    # in one process: inside the parallel suite, and its runs shared by its tests' cache
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                           str(example)], capture_output=True, text=True, timeout=600,
+                           "-n", "0", str(example)], capture_output=True, text=True, timeout=600,
                           check=False, env=env, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-2000:]
     assert "10 passed" in proc.stdout
