@@ -340,6 +340,34 @@ def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) 
               "this one replaces it (give --out DIR to keep both)", file=sys.stderr)
 
 
+def _note_replaced_sweep(document: Path, source: str, grid: Mapping[str, Sequence[Any]]) -> None:
+    """:func:`_note_replaced` for a sweep's default table: a ``note:`` when the JSON beside
+    it is of another scenario file or another grid, which this sweep replaces."""
+    from .results import json_text
+
+    try:
+        old = json.loads(document.read_text(encoding="utf-8"))
+        old_source, old_grid = old["source"], old["grid"]
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError):
+        return
+    new_grid = json.loads(json_text([{"key": key, "values": list(values)}
+                                     for key, values in grid.items()]))
+    changed = []
+    if old_source != source:
+        changed.append(f"scenario file {old_source} -> {source}")
+    if old_grid != new_grid:
+        def keys(entries: Any) -> str:
+            return ", ".join(str(entry.get("key")) for entry in entries
+                             if isinstance(entry, dict)) or "(none)"
+
+        changed.append(f"grid over {keys(old_grid)} -> {keys(new_grid)}"
+                       if keys(old_grid) != keys(new_grid) else "the grid's values")
+    if changed:
+        print(f"note: {document.with_suffix('.csv')} held a sweep of other settings "
+              f"({', '.join(changed)}); this one replaces it (give --out FILE.csv to keep both)",
+              file=sys.stderr)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``run``: one scenario on one engine; writes the results folder."""
     from .checks import evaluate, run_names, run_values
@@ -872,6 +900,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             prepare_output_dir(Path(args.keep_runs))
     except (ScenarioError, OutputError) as err:
         raise CliError(_blame_set(err, args.set, sweep=True)) from None
+    if not args.out:
+        _note_replaced_sweep(document, path.name, grid)
     _caution(scenarios, [args.engine])
     _note_unread(list(grid), scenarios)
     if args.engine == "analytic":

@@ -1613,3 +1613,23 @@ def test_a_default_folder_of_other_settings_is_replaced_with_a_note(tmp_path: Pa
                                               "terrain_change.distance=3.0"])
     cli._note_replaced(folder, crossing, "bullet")
     assert "terrain_change.distance=(none) -> 3.0" in capsys.readouterr().err
+
+
+def test_a_default_sweep_table_of_another_grid_is_replaced_with_a_note(tmp_path: Path,
+                                                                      monkeypatch,
+                                                                      capsys) -> None:
+    """results/<name>_sweep.csv is a sweep's default table: one of another grid is replaced
+    with a note, the same sweep again gets none."""
+    monkeypatch.chdir(tmp_path)
+    short = ["--set", "scenario.duration=0.05"]
+    other_keys = ("grid over controller.lam, scenario.duration -> controller.eta, "
+                  "scenario.duration")
+    table = Path("results", "accel_frozen_snow_sweep.csv")
+    for grid, noted in (("controller.lam=4,8", None), ("controller.lam=4,8", None),
+                        ("controller.lam=2,3", "the grid's values"),
+                        ("controller.eta=100,200", other_keys)):
+        assert main(["sweep", "--set", grid, *short]) == 0
+        notes = [line for line in capsys.readouterr().err.splitlines() if "held a sweep" in line]
+        expected = (f"note: {table} held a sweep of other settings ({noted}); this one "
+                    "replaces it (give --out FILE.csv to keep both)")
+        assert notes == ([] if noted is None else [expected])
