@@ -993,7 +993,7 @@ def _kept_run_folders(folder: str, count: int) -> list[Path]:
 
 #: The metrics a sweep prints of each run (those some run has), and how many runs it prints:
 #: the CSV has every metric of every run.
-SWEEP_PRINTED = ("final_speed", "stop_distance", "settling_time", "in_band_share",
+SWEEP_PRINTED = ("final_speed", "stop_distance", "stop_time", "settling_time", "in_band_share",
                  "slip_error_rms", "torque_rate_rms", "rate_limited_share")
 SWEEP_PRINTED_RUNS = 20
 

@@ -1633,3 +1633,17 @@ def test_a_default_sweep_table_of_another_grid_is_replaced_with_a_note(tmp_path:
         expected = (f"note: {table} held a sweep of other settings ({noted}); this one "
                     "replaces it (give --out FILE.csv to keep both)")
         assert notes == ([] if noted is None else [expected])
+
+
+def test_a_braking_sweeps_table_shows_the_stop_time() -> None:
+    """A braking sweep's terminal table has the stopping time beside the distance (its final
+    speed is only where the last row fell below the stop speed)."""
+    from stctv_bullet.cli import sweep_table_lines
+
+    rows = [({"controller.lam": lam}, {"status": "stopped", "final_speed": 0.0487,
+                                       "stop_distance": distance, "stop_time": time})
+            for lam, distance, time in ((4.0, 33.25, 4.41), (8.0, 32.98, 4.38))]
+    header, units, _, second = sweep_table_lines(rows)
+    assert "stop distance" in header and "stop time" in header
+    assert units.split()[-2:] == ["m", "s"]
+    assert second.split() == ["8.0", "0.0487", "32.98", "4.38"]  # a setting as TOML writes it
