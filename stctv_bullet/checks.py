@@ -171,15 +171,18 @@ def parse_check(text: str, units: Mapping[str, str]) -> Check:
     # A fraction's bound above 1 is a per cent written without its sign: compare prints
     # relative differences in per cent, and a share lies in [0, 1], so the check would never
     # fail (or never pass).
-    if name.endswith(RELATIVE):
-        fraction = "a fraction (0.03 is 3 %)"
-    elif name.partition(".")[0] in SHARES:
-        fraction = "a share from 0 to 1"
-    else:
-        fraction = ""
-    # a share itself, or one engine's of it; its difference and relative difference are signed
+    # A share itself, or one engine's of it, lies in [0, 1]; the engines' difference of it is
+    # signed, in [-1, 1].
     metric, _, part = name.partition(".")
     share = metric in SHARES and part not in ("difference", RELATIVE.lstrip("."))
+    if name.endswith(RELATIVE):
+        fraction = "a fraction (0.03 is 3 %)"
+    elif share:
+        fraction = "a share from 0 to 1"
+    elif metric in SHARES:
+        fraction = "a difference of shares, from -1 to 1"
+    else:
+        fraction = ""
     if percent:
         bound /= 100.0
     if share and percent and not 0.0 <= bound <= 1.0:

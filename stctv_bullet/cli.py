@@ -35,6 +35,7 @@ from .results import (
     format_number,
     json_text,
     metrics_where,
+    printable,
     settling_band,
 )
 from .scenario import ScenarioError
@@ -306,6 +307,7 @@ def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) 
     (``terrain.grade_deg=0.0 -> 5.71``), and that ``--out`` keeps both. Nothing for a folder
     without a readable run, nor for a run of the same settings (a run again)."""
     from .batch import cell_text
+    from .results import flat_settings
     from .scenario import scenario_toml
 
     try:
@@ -319,14 +321,11 @@ def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) 
             old_engine = summary.get("engine") if isinstance(summary, dict) else None
         except (OSError, UnicodeDecodeError, ValueError):
             pass  # the settings are told all the same
-    new = tomllib.loads(scenario_toml(scenario))
+    before, after = (
+        {key: value for key, value in flat_settings(tables).items()
+         if key != "scenario.description"}
+        for tables in (old, tomllib.loads(scenario_toml(scenario))))
 
-    def flat(tables: Mapping[str, Any]) -> dict[str, Any]:
-        return {f"{table}.{key}": value for table, values in tables.items()
-                if isinstance(values, dict) for key, value in values.items()
-                if f"{table}.{key}" != "scenario.description"}
-
-    before, after = flat(old), flat(new)
     def shown(values: Mapping[str, Any], key: str) -> str:
         return cell_text(values[key]) if key in values else "(none)"
 
@@ -343,6 +342,7 @@ def _note_replaced(folder: Path, scenario: Scenario, engine: str | None = None) 
 def _note_replaced_sweep(document: Path, source: str, grid: Mapping[str, Sequence[Any]]) -> None:
     """:func:`_note_replaced` for a sweep's default table: a ``note:`` when the JSON beside
     it is of another scenario file or another grid, which this sweep replaces."""
+    from .batch import sweep_document
     from .results import json_text
 
     try:
@@ -350,8 +350,8 @@ def _note_replaced_sweep(document: Path, source: str, grid: Mapping[str, Sequenc
         old_source, old_grid = old["source"], old["grid"]
     except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError):
         return
-    new_grid = json.loads(json_text([{"key": key, "values": list(values)}
-                                     for key, values in grid.items()]))
+    # the grid as this sweep's document will hold it, read back as the old one was
+    new_grid = json.loads(json_text(sweep_document([], grid=grid)["grid"]))
     changed = []
     if old_source != source:
         changed.append(f"scenario file {old_source} -> {source}")
@@ -1199,14 +1199,6 @@ def _send_stdout_to_devnull() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, fd)
     os.close(devnull)
-
-
-def printable(text: object) -> str:
-    """``text`` with each character that is not printable (a line break, a tab, an escape, a
-    right-to-left mark) written as its escape, ``\\n``, ``\\x1b``: a message or a listing
-    stays one line, and shows what a file's name or text holds."""
-    return "".join(char if char.isprintable() else char.encode("unicode_escape").decode()
-                   for char in str(text))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

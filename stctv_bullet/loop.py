@@ -191,14 +191,18 @@ def run_closed_loop(
     radius = scenario.vehicle.r
     braking = scenario.braking
     driver = scenario.driver
+    demand = driver.torque  # the law's, until a step changes it
 
     try:
         state: PlantState = plant.reset()
         for tick in range(ticks + 1):
             t = run.tick_time(tick)
             meas = sensors.read(state)
-            if driver.steps:  # the demand of this tick, for its command
-                controller.set_demand(driver.torque_at(t))
+            if driver.steps:  # the demand of this tick, set where a step changes it
+                now = driver.torque_at(t)
+                if now != demand:
+                    demand = now
+                    controller.set_demand(demand)
             out = controller.update(meas)
             sides: tuple[float, ...] = ()
             if out.side_commands is None:

@@ -338,8 +338,7 @@ class WrittenRun:
                 encoding="utf-8"))
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
             return None
-        return {f"{table}.{key}": value for table, values in tables.items()
-                if isinstance(values, dict) for key, value in values.items()}
+        return flat_settings(tables)
 
     @property
     def slip_target(self) -> float | None:
@@ -675,6 +674,21 @@ class Announcer:
         if self._failure is not None:
             raise self._failure
         return self.written
+
+
+def printable(text: object) -> str:
+    """``text`` with each character that is not printable (a line break, a tab, an escape, a
+    right-to-left mark) written as its escape, ``\\n``, ``\\x1b``: a message, a listing or
+    a comment stays one line, and shows what a file's name or text holds."""
+    return "".join(char if char.isprintable() else char.encode("unicode_escape").decode()
+                   for char in str(text))
+
+
+def flat_settings(tables: Mapping[str, Any]) -> dict[str, Any]:
+    """A scenario file's tables (``tomllib``'s) as ``table.key`` to value, in the file's order;
+    anything but a table is left out."""
+    return {f"{table}.{key}": value for table, values in tables.items()
+            if isinstance(values, dict) for key, value in values.items()}
 
 
 def json_text(data: Any) -> str:

@@ -28,6 +28,7 @@ from .results import (
     Announcer,
     atomic_write_text,
     json_text,
+    printable,
     settling_band,
     time_reached,
 )
@@ -270,7 +271,7 @@ def scenario_header(result: RunResult) -> str:
     scenario = result.scenario
     source = Path(scenario.source).name if scenario.source else "Python"
     # A comment holds no control character: a file name's would make the file no TOML.
-    source = "".join(ch if ch.isprintable() else f"\\x{ord(ch):02x}" for ch in source)
+    source = printable(source)
     lines = [f"The whole scenario of a run of stctv-bullet {__version__}: every key, defaults included.",
              f"From {source}, run on the {result.engine} engine; the same trajectory again:",
              f"  stctv-bullet run PATH/scenario.toml --engine {result.engine}"]

@@ -1165,12 +1165,12 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
         if not rate <= per_second:  # a NaN too
             per_second, stiffest = rate, table
     # The sprocket friction's fade-in at rest (Tw0 tanh(vt / 0.1)) is the stiffer, where the
-    # friction outweighs the traction's slope: a smaller tw0 is what helps.
-    friction_stiffness = vehicle.friction_rate / REST_SMOOTHING_SPEED
-    traction_stiffness = (PlantModel(vehicle, dict(grounds)[stiffest]).slip_stiffness
-                          / SLIP_SPEED_FLOOR * (1.0 / vehicle.mass + vehicle.b2)
-                          if per_second > MAX_SUBSTEPS_PER_SECOND else math.inf)
-    if per_second > MAX_SUBSTEPS_PER_SECOND and not friction_stiffness < traction_stiffness:
+    # friction outweighs the traction's slope at rest (over the slip's floor speed, as the
+    # plant's substeps take it): a smaller tw0 is what helps.
+    model = PlantModel(vehicle, dict(grounds)[stiffest]) \
+        if per_second > MAX_SUBSTEPS_PER_SECOND else None
+    if model is not None and not model.friction_stiffness < (
+            model.slip_stiffness / SLIP_SPEED_FLOOR * model.inverse_inertia):
         raise ScenarioError(
             source,
             f"{vehicle.tw0:g} N m of sprocket friction, fading in over "
@@ -1217,6 +1217,10 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
     first = scenario.driver.torque
     side = "<= 0 (the run brakes)" if first < 0 else ">= 0 (the run drives)"
     earlier = -math.inf
+    # The last row's command is never applied (the run ends there): a step after the row
+    # before it would change that row alone, and its metrics with it. The rows' own times.
+    run = scenario.run
+    last_applied, end = run.tick_time(run.ticks - 1), run.tick_time(run.ticks)
     for number, (time, later) in enumerate(scenario.driver.steps, start=1):
         if (first < 0 and later > 0) or (first >= 0 and later < 0):
             raise ScenarioError(
@@ -1237,16 +1241,12 @@ def _check_consistency(scenario: Scenario, source: str) -> None:
                 "steps",
             )
         earlier = time
-        # The last row's command is never applied (the run ends there): a step from then on
-        # would change that row alone, and its metrics with it.
-        last_applied = (scenario.run.ticks - 1) * scenario.run.control_period
-        if time > last_applied * (1.0 + 1e-12):
-            end = scenario.run.ticks * scenario.run.control_period
+        if time > last_applied:
             raise ScenarioError(
                 source,
                 f"step {number} is at {time:.10g} s, after the last torque the run applies (at "
                 f"{last_applied:.10g} s; its last row is at {end:.10g} s of scenario.duration "
-                f"= {scenario.run.duration:.10g} s); allowed: times up to {last_applied:.10g} s",
+                f"= {run.duration:.10g} s); allowed: times up to {last_applied:.10g} s",
                 "driver",
                 "steps",
                 related=("scenario.duration", "scenario.control_rate"),

@@ -206,12 +206,12 @@ _REST_FADE_GAIN = 1.0 / REST_SMOOTHING_SPEED
 
 
 #: From this speed (m/s) on, tanh(v / 0.1) is exactly 1 (v / 0.1 >= 20 > 19.1).
-_FADE_SATURATED_SPEED = _TANH_SATURATED / _REST_FADE_GAIN
+FADE_SATURATED_SPEED = _TANH_SATURATED / _REST_FADE_GAIN
 
 
 def _rest_fade(v: Number, xp: Any) -> Number:
     """``tanh(v / 0.1)``: the factor that makes resistances and friction vanish at rest."""
-    if isinstance(v, np.ndarray) and _min_of(v, axis=None) >= _FADE_SATURATED_SPEED:
+    if isinstance(v, np.ndarray) and _min_of(v, axis=None) >= FADE_SATURATED_SPEED:
         # Every run at speed: the factor is exactly 1 (a float, which numpy broadcasts); the
         # same value as np.tanh gives, for two fewer array operations.
         return 1.0

@@ -27,7 +27,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..params import REST_SMOOTHING_SPEED, Scenario, TerrainChange, VehicleParams
-from ..terrain import Number, TerrainCrossing, TerrainModel, TerrainParams, _denominator
+from ..terrain import (
+    FADE_SATURATED_SPEED,
+    Number,
+    TerrainCrossing,
+    TerrainModel,
+    TerrainParams,
+    _denominator,
+)
 from .base import PlantDivergence, PlantState
 
 #: Slip (-) at which the traction curve's slope at the origin is sampled.
@@ -77,8 +84,9 @@ class PlantModel:
     """
 
     __slots__ = ("terrain", "crossing", "xp", "mass", "r", "b2", "b3", "grade_acceleration",
-                 "slip_stiffness", "drag_stiffness", "fade_stiffness", "_friction_rate",
-                 "_stiffness_before", "_stiffness_after")
+                 "slip_stiffness", "inverse_inertia", "drag_stiffness", "fade_stiffness",
+                 "friction_stiffness", "_friction_rate", "_stiffness_before",
+                 "_stiffness_after")
 
     def __init__(self, vehicle: VehicleParams, terrain: TerrainParams, xp: Any = None,
                  terrain_change: TerrainChange | None = None) -> None:
@@ -111,9 +119,13 @@ class PlantModel:
         #: d(drag / M)/d|va| per unit speed, 2 (0.5 rho Cd A) / M (1/m): the drag's stiffness,
         #: |va| times this, which only a very light vehicle with a large front feels.
         self.drag_stiffness = 2.0 * self.terrain.drag_coefficient / self.mass
-        #: The steepest rates (1/s) of the resistance's and the sprocket friction's fade in at
-        #: rest, ``(R_rest / M + Tw0 r / Jw) / 0.1 m/s``: 6 1/s for the M113 beside the
-        #: traction's 3 378, and what a stiff friction (Tw0 = 1e8 N m) needs substeps for.
+        #: ``1/M + r^2 / (2 Jw)`` (1/kg): how a traction change moves track and vehicle apart.
+        self.inverse_inertia = 1.0 / self.mass + self.b2
+        #: The steepest rate (1/s) of the sprocket friction's fade-in at rest, ``Tw0 r / Jw /
+        #: 0.1 m/s``, and with the resistance's, ``R_rest / M / 0.1 m/s``, beside it: 6 1/s for
+        #: the M113 beside the traction's 3 378; what a stiff friction (Tw0 = 1e8 N m) needs
+        #: substeps for.
+        self.friction_stiffness = self._friction_rate / REST_SMOOTHING_SPEED
         self.fade_stiffness = ((self.terrain.resistance_at_rest / self.mass + self._friction_rate)
                                / REST_SMOOTHING_SPEED)
 
@@ -269,10 +281,17 @@ def stable_substeps(va: Number, vt: Number, h: float, model: PlantModel,
     ``distance`` (m; :meth:`PlantModel.slip_stiffness_at`; None: the stiffer of the two).
     """
     xp = model.xp
-    abs_va = xp.abs(va)
-    denominator = _denominator(abs_va, xp.abs(vt), xp)
-    rate = (model.slip_stiffness_at(distance) / denominator * (1.0 / model.mass + model.b2)
-            + model.drag_stiffness * abs_va + model.fade_stiffness)
+    abs_va, abs_vt = xp.abs(va), xp.abs(vt)
+    denominator = _denominator(abs_va, abs_vt, xp)
+    rate = (model.slip_stiffness_at(distance) / denominator * model.inverse_inertia
+            + model.drag_stiffness * abs_va)
+    # The fades are flat (tanh exactly 1) from FADE_SATURATED_SPEED on: their stiffness
+    # counts below it only (3e6 N m of friction took 48 substeps a step at 10 m/s).
+    slow = xp.minimum(abs_va, abs_vt) < FADE_SATURATED_SPEED
+    if xp is np:
+        rate = rate + np.where(slow, model.fade_stiffness, 0.0) if slow.any() else rate
+    elif slow:
+        rate = rate + model.fade_stiffness
     if xp is np:
         return np.maximum(np.ceil(rate * h / RK4_STABLE_STEP), 1.0)
     substeps = rate * h / RK4_STABLE_STEP
