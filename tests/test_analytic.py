@@ -364,3 +364,9 @@ def test_a_friction_above_the_drive_holds_the_track_at_its_creep_speed() -> None
     assert np.all(columns["vt"] <= creep)
     assert columns["vt"][-1] == pytest.approx(creep, rel=1e-3)
     assert np.all(np.diff(columns["vt"]) >= 0.0)  # no ringing
+    # the fade's stiffness counts where the fade is not yet flat: at speed a step is one RK4
+    from stctv_bullet.plants.analytic import PlantModel, stable_substeps
+
+    model = PlantModel(scenario.vehicle, scenario.terrain)
+    assert stable_substeps(0.0, 0.0, 1e-3, model) == 50  # 9.5e4 1/s of it, over 2.0 a substep
+    assert stable_substeps(10.0, 10.0, 1e-3, model) == 1

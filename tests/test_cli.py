@@ -587,6 +587,7 @@ def test_a_sweep_keeps_each_runs_folder_on_request(tmp_path: Path, capsys) -> No
     assert sorted(path.name for path in kept.iterdir()) == ["1", "2"]
     with (tmp_path / "s.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
+    assert len(rows) == 2
     for row, folder in zip(rows, ("1", "2")):
         summary = json.loads((kept / folder / "summary.json").read_text())
         for name in ("final_speed", "distance", "end_slip", "controlled_max_slip"):
@@ -674,6 +675,7 @@ def test_a_sweep_prints_its_runs_as_the_csv_has_them(tmp_path: Path, capsys) -> 
         f"  ... and {22 - SWEEP_PRINTED_RUNS} more runs (the CSV has them all)")
     with out.open(newline="") as f:
         written = list(csv.DictReader(f))
+    assert len(written) == 22
     for line, row in zip(table[:-1], written):
         cells = line.split()
         assert cells[:3] == [row["controller.enabled"], row["sensors.seed"], "1.2"]

@@ -310,12 +310,17 @@ def test_a_demand_the_law_does_not_trim_is_the_drivers_row(name: str, demand: fl
     result = run_closed_loop(scenario, AnalyticPlant(scenario), "analytic")
     cols = result.trajectory.as_dict()
     drivers = cols["torque_cmd"] == demand
-    assert drivers.mean() > 0.99  # measured: all but 1 and 2 rows
+    late = cols["t"] >= 1.0
+    # every row the metrics would score is the driver's (before, the first row at rest and
+    # one of the sensors' noise were the law's: 2 of 5 001, 1 of 8 001)
+    assert np.all(drivers[late])
     np.testing.assert_array_equal(cols["tc_active"], np.where(drivers, 0.0, 1.0))
-    # short of the target: below its settling band, which a row the law set would reach
+    # short of the target: below its settling band, which a row the law set would reach; and
+    # at the slip the docstring gives, to its last digit
     target = result.slip_target
-    assert np.all(np.abs(cols["slip"][cols["t"] >= 1.0])
-                  < abs(target) - settling_band(target))
+    assert np.all(np.abs(cols["slip"][late]) < abs(target) - settling_band(target))
+    stated, digit = {3000.0: (0.04, 0.01), -2000.0: (-0.023, 0.001)}[demand]
+    assert np.mean(cols["slip"][late]) == pytest.approx(stated, abs=digit / 2)
     summary = result.summary()
     assert summary["in_band_share"] is None and summary["slip_error_rms"] is None
     # the full demand where the law would trim it: the shipped runs are the law's throughout
@@ -340,7 +345,7 @@ def test_a_tip_in_hands_the_torque_to_the_law_and_a_tip_out_back() -> None:
     part, full, eased = (t > 0.5) & (t < 1.0), (t > 1.5) & (t < 2.0), t > 2.5
     assert np.all(cols["tc_active"][part] == 0.0) and np.all(cols["tc_active"][eased] == 0.0)
     assert np.all(cols["tc_active"][full] == 1.0)
-    assert np.all(np.abs(cols["slip"][part] - 0.04) < 0.01)
+    assert np.all(np.abs(cols["slip"][part] - 0.04) < 0.005)  # 0.04 to its last digit
     assert np.all(np.abs(cols["slip"][full] - 0.2) <= 0.02)  # the settling band
     assert np.all(cols["torque_cmd"][eased] == 4000.0)
     assert round(float(cols["slip"][-1]), 3) == 0.064
@@ -483,4 +488,9 @@ def test_every_rows_command_is_eq_4_or_5_of_its_own_estimates(name: str) -> None
     on = c["tc_active"] > 0
     assert on.sum() > 0.8 * len(on)
     np.testing.assert_allclose(c["torque_cmd"][on], bounded[on], rtol=1e-12, atol=1e-9)
-    assert switching[0] == 0.0 and c["phi"][0] == 0.0
+    # the first row's layer is Phi0 = 0, so its command is the equivalent torque alone (the
+    # law on the next tick's Phi would switch there)
+    assert c["phi"][0] == 0.0 and on[0]
+    equivalent = (accel_gain * c["accel_est"][0] + g2[0] + b2 * c["traction_est"][0]) / b3
+    low, high = sorted((0.0, demand))
+    assert c["torque_cmd"][0] == pytest.approx(min(max(equivalent, low), high), abs=1e-9)

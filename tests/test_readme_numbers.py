@@ -572,13 +572,12 @@ def test_the_sweep_check_example() -> None:
 
 
 def test_the_brush_models_equivalent_lengths_below_the_peak() -> None:
-    """The first-order equivalent of the brush model's response to a small slip step (1e-5),
-    integral of (1 - r) over the belt's travel through the contact."""
-    from test_terrain import brush_step_response
+    """The first-order equivalent of the brush model's response to a small slip step
+    (test_terrain's own, against which the engine's shear history is tested)."""
+    from test_terrain import shear_build_up_length
 
-    length = shipped("accel_frozen_snow").vehicle.track_length
-    travel = np.linspace(0.0, length, 201)  # the integral to 2e-5 m
-    metres = [float(np.trapezoid(1.0 - brush_step_response(slip, 1e-5, travel), travel))
+    scenario = shipped("accel_frozen_snow")
+    metres = [shear_build_up_length(slip, scenario.vehicle, scenario.terrain)
               for slip in (0.02, 0.05, 0.10)]
     says("equivalent shortens ({:.2f} m at 2 % slip on `frozen_snow`, {:.2f} m at 5 %, "
          "{:.2f} m at 10 %)".format(*metres))

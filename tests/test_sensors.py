@@ -251,7 +251,7 @@ def test_the_model_estimator_amplifies_speed_noise_near_rest_and_stalls_a_start(
 def test_each_encoder_reads_its_own_sprocket(ideal: bool) -> None:
     """The left encoder reads the left sprocket, the right one the right: sprockets turning
     at 10 and 20 rad/s read 10 and 20 (the realistic encoders within their quantisation,
-    a count in the 10 ms window: measured 10.12 and 20.25), never the other way round."""
+    a count in the 10 ms window: measured 9.817 and 19.942), never the other way round."""
     v = VehicleParams()
     suite = SensorSuite(SensorParams(ideal=ideal), v, PERIOD)
     for k in range(301):
